@@ -4,7 +4,8 @@
     qdd_ee  = J_ee^# f_s,ee                   (operational space, unit mass, no gravity/Coriolis)
     qdd_cp  = sum_i J_cp,i^T f_cp,i           (body control points)
     qdd_jla = k_jla (max(0, q_lo + m - q) - max(0, q - q_hi + m))   (spring off the joint limits)
-    qd_cmd  = qd_d + (qdd_ee + qdd_cp + qdd_jla) dT
+    qdd_ns  = k_ns (I - J_ee^# J_ee) grad_q det(J_ee J_ee^T)   (optional, agents' parameter sets)
+    qd_cmd  = qd_d + (qdd_ee + qdd_cp + qdd_jla + qdd_ns) dT
 
 J^# is the damped pseudo-inverse J^T (J J^T + lambda^2 I)^-1 with lambda^2 = lambda_0^2
 (1 - (m / m_0)^2) below the manipulability threshold m_0 (m = sqrt(det J J^T)) and 0 above it
@@ -15,8 +16,12 @@ leave its range in the next step.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
+
+from .robot.kinematics import forward_kinematics, jacobians
+from .robot.model import RobotModel
 
 
 def damped_pinv(
@@ -58,6 +63,25 @@ def limit_command(
     lo = jnp.where(jnp.isfinite(q_lower), q_lower, q_next)
     hi = jnp.where(jnp.isfinite(q_upper), q_upper, q_next)
     return (jnp.clip(q_next, lo, hi) - q) / dt
+
+
+def nullspace_manipulability(
+    model: RobotModel,
+    q: Float[Array, " n"],
+    jac_ee: Float[Array, "6 n"],
+    lambda_0: Float[Array, ""],
+    m_0: Float[Array, ""],
+) -> Float[Array, " n"]:
+    """Unit-gain nullspace acceleration toward higher manipulability: the gradient of
+    det(J J^T) = m^2 (finite at singularities, unlike that of m) projected on the nullspace of
+    the end-effector Jacobian, so the end-effector motion is unchanged to first order."""
+    def manip_sq(q):
+        jac = jacobians(model, forward_kinematics(model, q)).ee
+        return jnp.linalg.det(jac @ jac.T)
+
+    grad = jax.grad(manip_sq)(q)
+    null = jnp.eye(q.shape[0], dtype=q.dtype) - damped_pinv(jac_ee, lambda_0, m_0) @ jac_ee
+    return null @ grad
 
 
 def joint_command(

@@ -37,6 +37,9 @@ class AgentTrace(PyTree):
     q: Float[Array, "t n"]
     ee_pos: Float[Array, "t 3"]
     ee_rot: Float[Array, "t 3 3"]
+    cp_pos: Float[Array, "t k 3"]  # body control points
+    # exact distance of the end effector (row 0) and each body control point to each obstacle
+    cp_distance: Float[Array, "t k1 num_obstacles"]
     clearance: Float[Array, " t"]  # min over robot spheres of (exact SDF to primitives - radius)
     manipulability: Float[Array, " t"]  # sqrt(det(J J^T)) of the end-effector Jacobian
 
@@ -48,9 +51,16 @@ def _record(state: RobotState, world: World) -> AgentTrace:
     positions, _ = obstacle_states(world.obstacles, state.t)
     sdf = scene_signed_distance(world.obstacles, positions, kin.sphere_pos)
     clearance = jnp.min(sdf - model.sphere_radius[:, None])
+    points = jnp.concatenate([kin.ee_pos[None], kin.cp_pos])
     manip = jnp.sqrt(jnp.maximum(jnp.linalg.det(jac @ jac.T), 0.0))
     return AgentTrace(
-        q=state.q, ee_pos=kin.ee_pos, ee_rot=kin.ee_rot, clearance=clearance, manipulability=manip
+        q=state.q,
+        ee_pos=kin.ee_pos,
+        ee_rot=kin.ee_rot,
+        cp_pos=kin.cp_pos,
+        cp_distance=scene_signed_distance(world.obstacles, positions, points),
+        clearance=clearance,
+        manipulability=manip,
     )
 
 

@@ -25,7 +25,12 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from .._pytree import PyTree, static
-from ..control import joint_command, joint_limit_acceleration, limit_command
+from ..control import (
+    joint_command,
+    joint_limit_acceleration,
+    limit_command,
+    nullspace_manipulability,
+)
 from ..fields.circular import cp_forces, cp_forces_rigid, safe_norm
 from ..fields.goal import k_vlc, priority_weight, rotational_vlc_force, vlc_force
 from ..fields.potential import apf_force
@@ -62,6 +67,7 @@ class ControlParams(PyTree):
     jla_margin: Float[Array, ""]  # joint-limit spring activation margin [rad]
     lambda_0: Float[Array, ""]  # pseudo-inverse damping at a singularity
     m_0: Float[Array, ""]  # manipulability below which damping starts
+    k_ns: Float[Array, ""]  # nullspace gain toward higher manipulability (0: off) [1/s^2]
     field: Float[Array, "num_cps_total num_obstacles 3"]  # field vectors b (cp 0: end effector)
     method: str = static(default="cf")
 
@@ -88,6 +94,7 @@ DEFAULTS = dict(
     jla_margin=0.15,
     lambda_0=0.1,
     m_0=0.01,
+    k_ns=0.0,
 )
 
 
@@ -214,6 +221,11 @@ def control_command(
     f_ee = jnp.concatenate([f_av_ee + kv * f_vlc, f_rot])
 
     qdd_jla = joint_limit_acceleration(q, model.q_lower, model.q_upper, p.k_jla, p.jla_margin)
+    qdd_jla = qdd_jla + jax.lax.cond(
+        p.k_ns > 0,
+        lambda: p.k_ns * nullspace_manipulability(model, q, jac.ee, p.lambda_0, p.m_0),
+        lambda: jnp.zeros_like(q),
+    )
     qd = joint_command(q, jac.ee, jac.cp, twist, f_ee, f_cp, qdd_jla, p.dt, p.lambda_0, p.m_0)
     qd = limit_command(qd, q, model.dq_max, model.q_lower, model.q_upper, p.dt)
     return Command(

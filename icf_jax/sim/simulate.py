@@ -12,12 +12,23 @@ time. A run ends with
   minimum, or stuck at joint limits: ``at_joint_limit`` says which);
 - ``timeout``: the time limit (60 s by default) passed;
 - ``numerical``: the command was not finite (never expected; reported, not hidden).
+
+The method is a planner (``icf_jax.planners``): reactive methods decide once, agent planners
+(CFP, ICF) every ``period`` of robot time. Two loop modes run the same code:
+
+- ``lockstep``: robot time only; the planner's decision is applied at once at its period, so
+  runs are deterministic (same seed, same trajectory) — for tests and benchmarks;
+- ``realtime``: the control loop is paced by the wall clock at the control period in this
+  thread; the planner runs in a second thread on the latest state, and its decisions are applied
+  when they arrive — the control loop never waits for it. Control iterations that end after
+  their deadline are counted (``deadline_misses``).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -33,6 +44,7 @@ from ..agents.rollout import (
     initial_state,
     step_with_command,
 )
+from ..planners.planner import Decision, FixedPlanner, Planner
 from ..planners.reactive import reactive_params
 from ..robot.so3 import rotation_error
 from ..world.cloud import cloud_template, sample_surface
@@ -68,6 +80,10 @@ class RunResult:
     q: np.ndarray
     ee_pos: np.ndarray
     clearance: np.ndarray
+    mode: str = "lockstep"
+    fallback_steps: int = 0  # control steps with the fallback on
+    deadline_misses: int | None = None  # realtime mode only
+    planner: dict[str, Any] = dataclasses.field(default_factory=dict)
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready metrics (no trajectories)."""
@@ -86,6 +102,10 @@ class RunResult:
             "final_rotation_error",
             "at_joint_limit",
             "steps",
+            "mode",
+            "fallback_steps",
+            "deadline_misses",
+            "planner",
         )
         out = {k: getattr(self, k) for k in keys}
         out["closest_pair"] = list(self.closest_pair)
@@ -131,95 +151,206 @@ def _step_with_command(params: ControlParams, state: RobotState, world: World):
 _jit_step = jax.jit(_step_with_command)
 
 
+class _Loop:
+    """Per-run bookkeeping shared by both loop modes (judge, records, end conditions)."""
+
+    def __init__(self, scenario: Scenario, world: World, dt: float):
+        self.scenario, self.world, self.dt = scenario, world, dt
+        self.judge = Judge(scenario.robot, scenario.obstacles)
+        start = self.judge.clearance(scenario.q_start, 0.0)
+        self.ts, self.qs = [0.0], [np.asarray(scenario.q_start, dtype=np.float64)]
+        self.ees: list[np.ndarray] = []
+        self.cls, self.iters = [start.distance], []
+        self.min_cl, self.pair = start.distance, (start.robot_geom, start.obstacle)
+        self.reason, self.err_pos, self.err_rot = "timeout", np.inf, np.inf
+        self.stall_steps = int(round(STALL_WINDOW / dt))
+        self.fallback_steps = 0
+
+    def record(self, k: int, new_state: RobotState, cmd, rot, fallback: bool) -> bool:
+        """Check and record one step; True when the run ends."""
+        q_new = np.asarray(new_state.q, dtype=np.float64)
+        ee = np.asarray(cmd.ee_pos, dtype=np.float64)  # pose at the state this command saw
+        self.ees.append(ee)
+        self.fallback_steps += int(fallback)
+        self.err_pos = float(np.linalg.norm(ee - self.scenario.goal_pos))
+        self.err_rot = float(rot)
+        if self.err_pos < GOAL_POSITION_TOLERANCE and self.err_rot < GOAL_ROTATION_TOLERANCE:
+            self.reason = "success"
+            return True
+        if not np.all(np.isfinite(q_new)):
+            self.reason = "numerical"
+            return True
+        t = float(new_state.t)
+        c = self.judge.clearance(q_new, t)
+        self.ts.append(t)
+        self.qs.append(q_new)
+        self.cls.append(c.distance)
+        if c.distance < self.min_cl:
+            self.min_cl, self.pair = c.distance, (c.robot_geom, c.obstacle)
+        if c.colliding:
+            self.reason = "collision"
+            return True
+        s = self.stall_steps
+        if k >= s and np.linalg.norm(ee - self.ees[-s]) < STALL_DISTANCE:
+            self.reason = "stalled"
+            return True
+        return False
+
+    def result(self, method: str, mode: str, planner: dict, misses: int | None) -> RunResult:
+        model = self.world.model
+        q_arr = np.array(self.qs)
+        ee_arr = np.array(self.ees) if self.ees else np.zeros((0, 3))
+        margin = 0.02
+        lo, hi = np.asarray(model.q_lower), np.asarray(model.q_upper)
+        at_limit = bool(np.any((q_arr[-1] - lo < margin) | (hi - q_arr[-1] < margin)))
+        iters_ms = np.array(self.iters) * 1e3 if self.iters else np.zeros(1)
+        return RunResult(
+            scenario=self.scenario.name,
+            method=method,
+            success=self.reason == "success",
+            reason=self.reason,
+            duration=float(self.ts[-1]),
+            path_length=float(np.sum(np.linalg.norm(np.diff(ee_arr, axis=0), axis=1))),
+            min_clearance=float(self.min_cl),
+            closest_pair=self.pair,
+            iteration_ms_median=float(np.median(iters_ms)),
+            iteration_ms_p99=float(np.percentile(iters_ms, 99)),
+            final_position_error=self.err_pos,
+            final_rotation_error=self.err_rot,
+            at_joint_limit=at_limit,
+            steps=len(self.iters),
+            t=np.array(self.ts),
+            q=q_arr,
+            ee_pos=ee_arr,
+            clearance=np.array(self.cls),
+            mode=mode,
+            fallback_steps=self.fallback_steps,
+            deadline_misses=misses,
+            planner=planner,
+        )
+
+
+MODES = ("lockstep", "realtime")
+
+
 def simulate(
     scenario: Scenario,
     method: str = "cf",
     params: ControlParams | None = None,
     *,
+    planner: Planner | None = None,
+    mode: str = "lockstep",
     spacing: float = 0.03,
     fallback: bool = False,
     progress: bool = False,
+    world: World | None = None,
 ) -> RunResult:
-    """Run ``method`` on ``scenario`` until success, collision, stall or the time limit."""
-    world = build_world(scenario, spacing)
+    """Run a method on ``scenario`` until success, collision, stall or the time limit.
+
+    ``method`` names a reactive method (``params`` may replace its defaults); ``planner`` gives
+    any planner instead (its ``name`` is reported). ``mode`` is ``lockstep`` or ``realtime``.
+    """
+    if mode not in MODES:
+        raise ValueError(f"unknown loop mode {mode!r}; expected one of {MODES}")
+    world = world if world is not None else build_world(scenario, spacing)
     model = world.model
-    if params is None:
-        params = reactive_params(world, scenario.q_start, method)
-    judge = Judge(scenario.robot, scenario.obstacles)
+    if planner is None:
+        if params is None:
+            params = reactive_params(world, scenario.q_start, method)
+        planner = FixedPlanner(params.method, params)
     state = initial_state(model, scenario.q_start, fallback)
+    decision = planner.start(state)
+    params = decision.params
+    state = state.replace(fallback=jnp.asarray(float(decision.fallback or fallback), model.dtype))
     dt = float(params.dt)
     n_steps = int(round(scenario.time_limit / dt))
-    stall_steps = int(round(STALL_WINDOW / dt))
-
-    start = judge.clearance(scenario.q_start, 0.0)
-    ts, qs, ees, cls, iters = [0.0], [np.asarray(scenario.q_start)], [], [start.distance], []
-    min_cl, pair = start.distance, (start.robot_geom, start.obstacle)
-    reason, err_pos, err_rot = "timeout", np.inf, np.inf
+    loop = _Loop(scenario, world, dt)
 
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=n_steps, desc=f"{scenario.name} {params.method}", unit="step", leave=False)
+        bar = tqdm(total=n_steps, desc=f"{scenario.name} {planner.name}", unit="step", leave=False)
     jax.block_until_ready(_jit_step(params, state, world))  # compile outside the timing
-    for k in range(n_steps):
-        t0 = time.perf_counter()
-        new_state, cmd, rot = jax.block_until_ready(_jit_step(params, state, world))
-        iters.append(time.perf_counter() - t0)
-        q_new = np.asarray(new_state.q, dtype=np.float64)
-        ee = np.asarray(cmd.ee_pos, dtype=np.float64)  # pose at the state this command saw
-        ees.append(ee)
-        err_pos = float(np.linalg.norm(ee - scenario.goal_pos))
-        err_rot = float(rot)
-        if err_pos < GOAL_POSITION_TOLERANCE and err_rot < GOAL_ROTATION_TOLERANCE:
-            reason = "success"
-            break
-        if not np.all(np.isfinite(q_new)):
-            reason = "numerical"
-            break
-        state = new_state
-        t = float(state.t)
-        c = judge.clearance(q_new, t)
-        ts.append(t)
-        qs.append(q_new)
-        cls.append(c.distance)
-        if c.distance < min_cl:
-            min_cl, pair = c.distance, (c.robot_geom, c.obstacle)
-        if c.colliding:
-            reason = "collision"
-            break
-        if k >= stall_steps and np.linalg.norm(ee - ees[-stall_steps]) < STALL_DISTANCE:
-            reason = "stalled"
-            break
-        if bar is not None and k % 50 == 0:
-            bar.update(50)
-            bar.set_postfix(err=f"{err_pos:.3f}", clear=f"{c.distance:.3f}")
+    run = _lockstep if mode == "lockstep" else _realtime
+    misses = run(loop, planner, params, state, world, n_steps, bar)
     if bar is not None:
         bar.close()
+    return loop.result(planner.name, mode, planner.summary(), misses)
 
-    q_arr = np.array(qs)
-    ee_arr = np.array(ees) if ees else np.zeros((0, 3))
-    margin = 0.02
-    lo, hi = np.asarray(model.q_lower), np.asarray(model.q_upper)
-    at_limit = bool(np.any((q_arr[-1] - lo < margin) | (hi - q_arr[-1] < margin)))
-    iters_ms = np.array(iters) * 1e3
-    return RunResult(
-        scenario=scenario.name,
-        method=params.method,
-        success=reason == "success",
-        reason=reason,
-        duration=float(ts[-1]),
-        path_length=float(np.sum(np.linalg.norm(np.diff(ee_arr, axis=0), axis=1))),
-        min_clearance=float(min_cl),
-        closest_pair=pair,
-        iteration_ms_median=float(np.median(iters_ms)),
-        iteration_ms_p99=float(np.percentile(iters_ms, 99)),
-        final_position_error=err_pos,
-        final_rotation_error=err_rot,
-        at_joint_limit=at_limit,
-        steps=len(iters),
-        t=np.array(ts),
-        q=q_arr,
-        ee_pos=ee_arr,
-        clearance=np.array(cls),
-    )
+
+def _apply(state: RobotState, decision: Decision) -> tuple[ControlParams, RobotState]:
+    fb = jnp.asarray(float(decision.fallback), state.q.dtype)
+    return decision.params, state.replace(fallback=fb)
+
+
+def _lockstep(loop: _Loop, planner: Planner, params, state, world, n_steps, bar) -> None:
+    every = int(round(planner.period / loop.dt)) if np.isfinite(planner.period) else 0
+    for k in range(n_steps):
+        if every and k and k % every == 0:
+            params, state = _apply(state, planner.update(state))
+        t0 = time.perf_counter()
+        new_state, cmd, rot = jax.block_until_ready(_jit_step(params, state, world))
+        loop.iters.append(time.perf_counter() - t0)
+        if loop.record(k, new_state, cmd, rot, bool(state.fallback > 0.5)):
+            break
+        state = new_state
+        if bar is not None and k % 50 == 0:
+            bar.update(50)
+            bar.set_postfix(err=f"{loop.err_pos:.3f}", clear=f"{loop.cls[-1]:.3f}")
+    return None
+
+
+def _realtime(loop: _Loop, planner: Planner, params, state, world, n_steps, bar) -> int:
+    latest = {"state": state, "decision": None}
+    lock = threading.Lock()
+    done = threading.Event()
+    errors: list[BaseException] = []
+
+    def agents():
+        try:
+            while not done.is_set():
+                with lock:
+                    s = latest["state"]
+                d = planner.update(s)
+                with lock:
+                    latest["decision"] = d
+        except BaseException as err:  # reported by the control loop
+            errors.append(err)
+            done.set()
+
+    worker = None
+    if np.isfinite(planner.period):
+        worker = threading.Thread(target=agents, name="icf-agents", daemon=True)
+        worker.start()
+    misses = 0
+    start = time.perf_counter()
+    try:
+        for k in range(n_steps):
+            if errors:
+                raise RuntimeError("the agent thread failed") from errors[0]
+            with lock:
+                decision, latest["decision"] = latest["decision"], None
+            if decision is not None:
+                params, state = _apply(state, decision)
+            t0 = time.perf_counter()
+            new_state, cmd, rot = jax.block_until_ready(_jit_step(params, state, world))
+            loop.iters.append(time.perf_counter() - t0)
+            if loop.record(k, new_state, cmd, rot, bool(state.fallback > 0.5)):
+                break
+            state = new_state
+            with lock:
+                latest["state"] = state
+            deadline = start + (k + 1) * loop.dt
+            now = time.perf_counter()
+            if now > deadline:
+                misses += 1
+            else:
+                time.sleep(deadline - now)
+            if bar is not None and k % 50 == 0:
+                bar.update(50)
+    finally:
+        done.set()
+        if worker is not None:
+            worker.join(timeout=30)
+    return misses

@@ -1,0 +1,252 @@
+"""The agent pool: fixed slots of predictive agents, all evaluated in one batched rollout.
+
+An agent is one parameter set (gains, nullspace weight) with one field-vector set
+``field[cp, obstacle]`` (a ``ControlParams``). The pool holds at most ``capacity`` agents; each
+cycle every agent is rolled out from the real robot's current state for ``horizon`` steps of
+``agent_dt`` (the paper's n_ps) in a snapshot of the world, evaluated with the cost function, and
+queued again from the new real state at the next cycle (a batch evaluates all agents at once, so
+no agent waits for a compute slot). Empty slots are filled with a copy of an agent and masked, so
+the batch shape never changes and creating or deleting agents never recompiles.
+
+What the pool decides (host side, NumPy):
+
+- selection with hysteresis: a new best agent replaces the current one only if its cost is below
+  ``hysteresis`` (0.9) times the current best's cost of the same cycle;
+- deletion: an agent whose previous prediction, at the current time, is more than ``deviation``
+  from the real end effector is removed (the real robot went elsewhere); the best is kept;
+- admission: a new agent takes a free slot, or replaces the worst agent whose cost is above the
+  cost of the agent it was derived from; agents with (nearly) the same field vectors as an
+  existing one are refused.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..robot.kinematics import forward_kinematics
+from .batch import AgentTrace, predict_batch, snapshot_world
+from .cost import CostTerms, CostWeights, default_cost_weights, trajectory_cost
+from .rollout import ControlParams, RobotState, World
+
+
+@dataclasses.dataclass(frozen=True)
+class PoolConfig:
+    """Sizes and rules of the pool (times in s, distances in m)."""
+
+    capacity: int = 12  # agent slots (static batch size)
+    horizon: int = 60  # steps per prediction (n_ps)
+    agent_dt: float = 0.05  # step of the predictions
+    period: float = 0.1  # time between agent cycles (lockstep: every period/dt control steps)
+    hysteresis: float = 0.9
+    deviation: float = 0.05
+    goal_tolerance: float = 0.02  # a prediction ending this close to the goal reached it
+    progress: float = 0.01  # a feasible prediction ends at least this much closer to the goal
+    duplicate: float = 0.2  # field sets closer than this (max abs difference) are duplicates
+
+    def __post_init__(self):
+        for name in ("capacity", "horizon"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"PoolConfig.{name} must be a positive integer, got {value!r}")
+        for name in ("agent_dt", "period", "deviation", "goal_tolerance", "duplicate"):
+            value = getattr(self, name)
+            if not np.isfinite(value) or value <= 0:
+                raise ValueError(f"PoolConfig.{name} must be finite and > 0, got {value!r}")
+        if not 0 < self.hysteresis <= 1:
+            raise ValueError(f"PoolConfig.hysteresis must be in (0, 1], got {self.hysteresis}")
+
+
+@dataclasses.dataclass
+class Agent:
+    """One agent of the pool (host side): its parameters and where it came from."""
+
+    params: ControlParams  # unbatched, dt = the prediction step
+    label: str  # how its field vectors were made, e.g. "goal" or "goal>velocity@2"
+    parent_cost: float = np.inf  # cost of the agent it was derived from when it was made
+
+
+@dataclasses.dataclass
+class Evaluation:
+    """One cycle's predictions and costs of every slot (NumPy; inactive slots: cost inf)."""
+
+    t: float  # real time the predictions start from [s]
+    active: np.ndarray  # (capacity,) bool
+    cost: np.ndarray  # (capacity,)
+    terms: dict[str, np.ndarray]  # weighted cost terms, each (capacity,)
+    min_clearance: np.ndarray  # (capacity,) [m]
+    goal_distance: np.ndarray  # (capacity,) end-effector goal distance at the horizon [m]
+    ee_pos: np.ndarray  # (capacity, horizon + 1, 3)
+    cp_pos: np.ndarray  # (capacity, horizon + 1, k, 3)
+    cp_distance: np.ndarray  # (capacity, horizon + 1, k + 1, num_obstacles)
+
+
+@functools.partial(jax.jit, static_argnames="horizon")
+def _evaluate(
+    params: ControlParams,
+    q: jax.Array,
+    dq: jax.Array,
+    t: jax.Array,
+    world: World,
+    weights: CostWeights,
+    horizon: int,
+) -> tuple[AgentTrace, CostTerms]:
+    snap = snapshot_world(world, t)
+    n = params.dt.shape[0]
+    zeros = jnp.zeros((n,), q.dtype)
+    state = RobotState(
+        q=jnp.broadcast_to(q, (n, *q.shape)),
+        dq=jnp.broadcast_to(dq, (n, *dq.shape)),
+        t=zeros,
+        fallback=zeros,
+    )
+    _, trace = predict_batch(params, state, snap, horizon)
+    cost = jax.vmap(trajectory_cost, in_axes=(0, None, None))(trace, snap, weights)
+    return trace, cost
+
+
+class AgentPool:
+    """Slots of agents over one world; see the module docstring for the rules."""
+
+    def __init__(
+        self, world: World, config: PoolConfig | None = None, weights: CostWeights | None = None
+    ):
+        self.world = world
+        self.config = config or PoolConfig()
+        self.weights = weights or default_cost_weights(world.model.dtype)
+        self.slots: list[Agent | None] = [None] * self.config.capacity
+        self.best: int | None = None
+        self.last: Evaluation | None = None
+        self.created = 0
+        self.deleted = 0
+        self.switches = 0
+
+    # -- membership ---------------------------------------------------------------------------
+    @property
+    def active(self) -> np.ndarray:
+        return np.array([a is not None for a in self.slots])
+
+    def _is_duplicate(self, field: np.ndarray) -> bool:
+        for a in self.slots:
+            if a is not None and np.max(np.abs(np.asarray(a.params.field) - field)) < (
+                self.config.duplicate
+            ):
+                return True
+        return False
+
+    def add(self, agent: Agent) -> int | None:
+        """Admit ``agent`` (free slot, else replace a worse agent); its slot or None."""
+        if agent.params.method != "cf-fixed":
+            raise ValueError(f"agents use the cf-fixed control law, got {agent.params.method!r}")
+        field = np.asarray(agent.params.field)
+        if not np.all(np.isfinite(field)):
+            raise ValueError(f"agent {agent.label!r} has non-finite field vectors")
+        if self._is_duplicate(field):
+            return None
+        free = [i for i, a in enumerate(self.slots) if a is None]
+        if free:
+            slot = free[0]
+        else:
+            cost = self.last.cost if self.last is not None else np.full(len(self.slots), np.inf)
+            worse = [
+                i for i in np.argsort(-cost) if i != self.best and cost[i] > agent.parent_cost
+            ]
+            if not worse:
+                return None
+            slot = int(worse[0])
+            self.deleted += 1
+        self.slots[slot] = agent
+        if self.last is not None:  # not evaluated yet: cannot be selected before the next cycle
+            self.last.cost[slot] = np.inf
+            self.last.active[slot] = False
+        self.created += 1
+        return slot
+
+    def remove(self, slot: int) -> None:
+        if self.slots[slot] is not None:
+            self.slots[slot] = None
+            self.deleted += 1
+        if self.best == slot:
+            self.best = None
+
+    def clear(self) -> None:
+        self.slots = [None] * self.config.capacity
+        self.best, self.last = None, None
+
+    # -- one cycle ----------------------------------------------------------------------------
+    def prune(self, q: np.ndarray, t: float) -> list[int]:
+        """Delete agents whose last prediction at time ``t`` is more than ``deviation`` from the
+        real end effector at joint positions ``q`` (the best agent is kept)."""
+        last = self.last
+        if last is None:
+            return []
+        index = int(round((t - last.t) / self.config.agent_dt))
+        if not 0 <= index <= self.config.horizon:
+            return []
+        ee = np.asarray(forward_kinematics(self.world.model, jnp.asarray(q)).ee_pos)
+        gone = []
+        for i, agent in enumerate(self.slots):
+            if agent is None or i == self.best or not last.active[i]:
+                continue
+            if np.linalg.norm(last.ee_pos[i, index] - ee) > self.config.deviation:
+                self.remove(i)
+                gone.append(i)
+        return gone
+
+    def evaluate(self, state: RobotState) -> Evaluation:
+        """Roll every agent out from ``state`` (real time ``state.t``) and cost it."""
+        active = self.active
+        if not active.any():
+            raise RuntimeError("the agent pool is empty; add an agent first")
+        first = next(a for a in self.slots if a is not None)
+        agents = [a if a is not None else first for a in self.slots]
+        params = jax.tree.map(lambda *xs: jnp.stack(xs), *[a.params for a in agents])
+        # moving obstacles are predicted at constant velocity: snapshot at the real time
+        trace, terms = _evaluate(
+            params, state.q, state.dq, state.t, self.world, self.weights, self.config.horizon
+        )
+        trace, terms = jax.device_get((trace, terms))
+        cost = np.where(active, np.asarray(terms.total, dtype=np.float64), np.inf)
+        cost = np.where(np.isfinite(cost), cost, np.inf)  # a diverged prediction never wins
+        goal = np.asarray(self.world.goal_pos)
+        ev = Evaluation(
+            t=float(state.t),
+            active=active,
+            cost=cost,
+            terms={
+                f.name: np.asarray(getattr(terms, f.name)) for f in dataclasses.fields(terms)
+            },
+            min_clearance=np.min(trace.clearance, axis=1),
+            goal_distance=np.linalg.norm(trace.ee_pos[:, -1] - goal, axis=-1),
+            ee_pos=np.asarray(trace.ee_pos),
+            cp_pos=np.asarray(trace.cp_pos),
+            cp_distance=np.asarray(trace.cp_distance),
+        )
+        self.last = ev
+        return ev
+
+    def select(self, ev: Evaluation) -> int:
+        """The best agent after this cycle, switching only below ``hysteresis`` x the current."""
+        candidate = int(np.argmin(ev.cost))
+        current = self.best
+        if current is None or not ev.active[current] or not np.isfinite(ev.cost[current]):
+            switch = True
+        else:
+            switch = ev.cost[candidate] < self.config.hysteresis * ev.cost[current]
+        if switch and candidate != current:
+            self.best = candidate
+            self.switches += 1
+        assert self.best is not None
+        return self.best
+
+    def best_params(self, dt: float) -> ControlParams:
+        """The best agent's parameters for the real robot's control period ``dt``."""
+        if self.best is None or self.slots[self.best] is None:
+            raise RuntimeError("no best agent selected yet")
+        params = self.slots[self.best].params
+        return params.replace(dt=jnp.asarray(dt, params.dt.dtype))
+

@@ -1,0 +1,235 @@
+"""CFP: circular fields with predictive agents whose field vectors come from heuristics.
+
+The pool starts with one agent per field-vector heuristic (every (control point, obstacle) pair
+from that heuristic at the start pose; ``random`` several times) plus agents with other
+parameter sets (by default one with the nullspace force toward higher manipulability). Every
+cycle (``PoolConfig.period`` of robot time):
+
+1. agents whose last prediction deviates from the real trajectory are deleted;
+2. all agents are rolled out and costed in one batch (``AgentPool.evaluate``);
+3. the best agent is selected with hysteresis; its parameters drive the real robot;
+4. creation: where a control point of an agent's prediction comes within its ``d_range`` of an
+   obstacle j, new agents are made from that agent with the field vectors of obstacle j (all
+   control points) replaced by each heuristic evaluated at that predicted moment — best agents
+   first, at most ``spawn_per_cycle`` such encounters per cycle, duplicates refused;
+5. the fallback: switched on when no prediction is collision-free, off again as soon as one is
+   feasible — collision-free and ending at the goal or at least ``progress`` closer to it.
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..agents.batch import snapshot_world
+from ..agents.pool import Agent, AgentPool, Evaluation, PoolConfig
+from ..agents.rollout import ControlParams, RobotState, World, make_params
+from ..fields.heuristics import HEURISTICS, field_vectors
+from ..robot.kinematics import forward_kinematics
+from ..world.cloud import cloud_at
+from .planner import Decision
+
+DEFAULT_PARAM_SETS: tuple[tuple[str, dict[str, float]], ...] = (
+    ("base", {}),
+    ("manip", {"k_ns": 2.0}),
+)
+
+
+@functools.partial(jax.jit, static_argnames="heuristics")
+def heuristic_field_sets(
+    world: World,
+    t: jax.Array,
+    agent_t: jax.Array,
+    points: jax.Array,
+    velocities: jax.Array,
+    start: jax.Array,
+    key: jax.Array,
+    heuristics: tuple[str, ...],
+) -> jax.Array:
+    """Field vectors [heuristic, point, obstacle, 3] of control points at ``points`` (velocity
+    ``velocities``) in the world snapshot taken at real time ``t``, ``agent_t`` later."""
+    snap = snapshot_world(world, t)
+    cloud = cloud_at(snap.template, snap.obstacles, agent_t)
+    num_obstacles = world.obstacles.capacity
+    sets = []
+    for i, h in enumerate(heuristics):
+        keys = jax.random.split(jax.random.fold_in(key, i), points.shape[0])
+
+        def one(x, v, k, h=h):
+            return field_vectors(h, cloud, x, v, world.goal_pos, start, num_obstacles, k)
+
+        sets.append(jax.vmap(one)(points, velocities, keys))
+    return jnp.stack(sets)
+
+
+class CFPPlanner:
+    """Predictive agents over heuristic field vectors (see the module docstring)."""
+
+    name = "cfp"
+
+    def __init__(
+        self,
+        world: World,
+        *,
+        config: PoolConfig | None = None,
+        heuristics: tuple[str, ...] = HEURISTICS,
+        num_random: int = 2,
+        param_sets: tuple[tuple[str, dict[str, float]], ...] = DEFAULT_PARAM_SETS,
+        real_dt: float = 0.01,
+        spawn_per_cycle: int = 2,
+        seed: int = 0,
+        **overrides: float,
+    ):
+        unknown = set(heuristics) - set(HEURISTICS)
+        if unknown:
+            raise ValueError(f"unknown heuristics {sorted(unknown)}; expected some of {HEURISTICS}")
+        if num_random < 0 or spawn_per_cycle < 0:
+            raise ValueError("num_random and spawn_per_cycle must be >= 0")
+        self.world = world
+        self.pool = AgentPool(world, config)
+        self.config = self.pool.config
+        self.period = self.config.period
+        self.real_dt = real_dt
+        self.spawn_per_cycle = spawn_per_cycle
+        self.key = jax.random.PRNGKey(seed)
+        self.cycle = 0
+        names = [h for h in heuristics if h != "random"]
+        if "random" in heuristics:
+            names += ["random"] * num_random
+        self.heuristics = tuple(names)
+        dt = self.config.agent_dt
+        self.param_sets = [
+            (label, make_params(world.model, world.obstacles.capacity, "cf-fixed", dt=dt,
+                                **{**overrides, **extra}))
+            for label, extra in param_sets
+        ]
+        self.fallback = False
+        self.plan_ms: list[float] = []
+        self.start_pos: jax.Array | None = None
+
+    # -- helpers ------------------------------------------------------------------------------
+    def _field_sets(self, t: float, agent_t: float, points, velocities) -> np.ndarray:
+        assert self.start_pos is not None
+        key = jax.random.fold_in(self.key, self.cycle)
+        dtype = self.world.model.dtype
+        sets = heuristic_field_sets(
+            self.world,
+            jnp.asarray(t, dtype),
+            jnp.asarray(agent_t, dtype),
+            jnp.asarray(points, dtype),
+            jnp.asarray(velocities, dtype),
+            self.start_pos,
+            key,
+            self.heuristics,
+        )
+        return np.asarray(sets)
+
+    def _labels(self) -> list[str]:
+        seen: dict[str, int] = {}
+        out = []
+        for h in self.heuristics:
+            seen[h] = seen.get(h, 0) + 1
+            out.append(h if self.heuristics.count(h) == 1 else f"{h}{seen[h]}")
+        return out
+
+    def _with_field(self, params: ControlParams, field: np.ndarray) -> ControlParams:
+        return params.replace(field=jnp.asarray(field, params.field.dtype))
+
+    # -- the planner interface ----------------------------------------------------------------
+    def start(self, state: RobotState) -> Decision:
+        model = self.world.model
+        kin = forward_kinematics(model, state.q)
+        self.start_pos = kin.ee_pos
+        points = np.concatenate([np.asarray(kin.ee_pos)[None], np.asarray(kin.cp_pos)])
+        sets = self._field_sets(float(state.t), 0.0, points, np.zeros_like(points))
+        self.pool.clear()
+        base_label, base = self.param_sets[0]
+        for label, field in zip(self._labels(), sets, strict=True):
+            self.pool.add(Agent(self._with_field(base, field), f"{base_label}:{label}"))
+        for label, params in self.param_sets[1:]:  # other parameter sets: goal heuristic
+            self.pool.add(Agent(self._with_field(params, sets[0]), f"{label}:{self._labels()[0]}"))
+        return self.update(state)
+
+    def update(self, state: RobotState) -> Decision:
+        t0 = time.perf_counter()
+        pool = self.pool
+        pool.prune(np.asarray(state.q), float(state.t))
+        if not pool.active.any():  # everything deviated: start over from here
+            self.start_pos = None
+            return self.start(state)
+        ev = pool.evaluate(state)
+        best = pool.select(ev)
+        self._spawn(ev)
+        self._switch_fallback(ev, state)
+        self.cycle += 1
+        self.plan_ms.append((time.perf_counter() - t0) * 1e3)
+        slot = pool.slots[best]
+        assert slot is not None
+        return Decision(
+            pool.best_params(self.real_dt),
+            self.fallback,
+            info={
+                "best": best,
+                "best_label": slot.label,
+                "best_cost": float(ev.cost[best]),
+                "active": int(ev.active.sum()),
+                "evaluation": ev,
+            },
+        )
+
+    def _spawn(self, ev: Evaluation) -> None:
+        pool, cfg = self.pool, self.config
+        events = 0
+        for a in np.argsort(ev.cost):
+            agent = pool.slots[a]
+            if events >= self.spawn_per_cycle or agent is None or not np.isfinite(ev.cost[a]):
+                break
+            near = ev.cp_distance[a].min(axis=1) < float(agent.params.d_range)  # (t, obstacle)
+            for j in np.flatnonzero(near.any(axis=0)):
+                if events >= self.spawn_per_cycle:
+                    break
+                e = int(np.argmax(near[:, j]))
+                points = np.concatenate([ev.ee_pos[a, e][None], ev.cp_pos[a, e]])
+                lo, hi = max(e - 1, 0), min(e + 1, cfg.horizon)
+                nxt = np.concatenate([ev.ee_pos[a, hi][None], ev.cp_pos[a, hi]])
+                prv = np.concatenate([ev.ee_pos[a, lo][None], ev.cp_pos[a, lo]])
+                vel = (nxt - prv) / max(hi - lo, 1) / cfg.agent_dt
+                sets = self._field_sets(ev.t, e * cfg.agent_dt, points, vel)
+                events += 1
+                parent = np.asarray(agent.params.field)
+                for label, new in zip(self._labels(), sets, strict=True):
+                    field = parent.copy()
+                    field[:, j] = new[:, j]
+                    child = Agent(
+                        self._with_field(agent.params, field),
+                        f"{agent.label}>{label}@{j}",
+                        parent_cost=float(ev.cost[a]),
+                    )
+                    pool.add(child)
+
+    def _switch_fallback(self, ev: Evaluation, state: RobotState) -> None:
+        ee = np.asarray(forward_kinematics(self.world.model, state.q).ee_pos)
+        now = float(np.linalg.norm(ee - np.asarray(self.world.goal_pos)))
+        safe = ev.active & (ev.min_clearance > 0)
+        reached = ev.goal_distance < self.config.goal_tolerance
+        feasible = safe & (reached | (ev.goal_distance < now - self.config.progress))
+        if not safe.any():
+            self.fallback = True
+        elif feasible.any():
+            self.fallback = False
+
+    def summary(self) -> dict[str, Any]:
+        ms = np.asarray(self.plan_ms) if self.plan_ms else np.zeros(1)
+        return {
+            "cycles": self.cycle,
+            "agents_created": self.pool.created,
+            "agents_deleted": self.pool.deleted,
+            "best_switches": self.pool.switches,
+            "cycle_ms_median": float(np.median(ms)),
+            "cycle_ms_max": float(np.max(ms)),
+        }

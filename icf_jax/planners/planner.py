@@ -1,0 +1,51 @@
+"""What a planner hands the real robot's control loop, and the planner interface.
+
+Every method is a planner: ``start(state)`` once, then ``update(state)`` every ``period`` seconds
+of robot time; each returns a :class:`Decision` — the parameters (gains and field vectors) the
+real robot's reactive controller uses until the next decision, and whether the fallback is on.
+Reactive methods decide once; agent-based methods (CFP, ICF) decide every agent cycle.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Protocol
+
+from ..agents.rollout import ControlParams, RobotState
+
+
+@dataclasses.dataclass
+class Decision:
+    params: ControlParams  # for the real robot (its dt)
+    fallback: bool = False
+    info: dict[str, Any] = dataclasses.field(default_factory=dict)  # for logs and viz
+
+
+class Planner(Protocol):
+    name: str
+    period: float  # robot time between updates [s]; inf: never
+
+    def start(self, state: RobotState) -> Decision: ...
+
+    def update(self, state: RobotState) -> Decision: ...
+
+    def summary(self) -> dict[str, Any]: ...
+
+
+class FixedPlanner:
+    """A reactive method: the same parameters for the whole run."""
+
+    period = float("inf")
+
+    def __init__(self, name: str, params: ControlParams):
+        self.name = name
+        self.params = params
+
+    def start(self, state: RobotState) -> Decision:
+        return Decision(self.params)
+
+    def update(self, state: RobotState) -> Decision:
+        return Decision(self.params)
+
+    def summary(self) -> dict[str, Any]:
+        return {}
