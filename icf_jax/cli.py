@@ -136,21 +136,23 @@ def _run(args: argparse.Namespace) -> int:
 
     configure_low_latency()  # before any computation: per-command latency (icf_jax.runtime)
 
-    from .planners.reactive import REACTIVE_METHODS, reactive_params
-    from .sim.simulate import build_world, simulate
+    from .planners.registry import METHODS, make_planner
+    from .sim.simulate import MODES, build_world, simulate
     from .world.scenarios import load_scenario
 
-    if args.method not in REACTIVE_METHODS:
-        raise ValueError(
-            f"unknown method {args.method!r}; expected one of {sorted(REACTIVE_METHODS)}"
-        )
+    if args.method not in METHODS:
+        raise ValueError(f"unknown method {args.method!r}; expected one of {sorted(METHODS)}")
+    if args.mode not in MODES:
+        raise ValueError(f"unknown --mode {args.mode!r}; expected one of {MODES}")
     scenario = load_scenario(args.scenario)
     overrides = _parse_overrides(args.set)
     if args.goal is not None:
         scenario = _check_goal(scenario, args.goal)
     world = build_world(scenario)
-    params = reactive_params(world, scenario.q_start, args.method, **overrides)
-    result = simulate(scenario, args.method, params, progress=not args.quiet)
+    planner = make_planner(args.method, world, scenario.q_start, seed=args.seed, **overrides)
+    result = simulate(
+        scenario, planner=planner, world=world, mode=args.mode, progress=not args.quiet
+    )
     out = Path(args.out) if args.out else Path("out") / f"{scenario.name}-{args.method}"
     path = result.save(out)
     rows = [
@@ -170,6 +172,22 @@ def _run(args: argparse.Namespace) -> int:
             f"median {result.iteration_ms_median:.3f}, p99 {result.iteration_ms_p99:.3f}",
         ),
         ("at joint limit", result.at_joint_limit),
+        ("loop", result.mode),
+    ]
+    if result.deadline_misses is not None:
+        rows.append(("deadline misses", f"{result.deadline_misses} of {result.steps} steps"))
+    if result.planner:
+        p = result.planner
+        rows += [
+            ("fallback steps", result.fallback_steps),
+            (
+                "agents",
+                f"{p['cycles']} cycles, {p['agents_created']} created, "
+                f"{p['agents_deleted']} deleted, {p['best_switches']} best switches",
+            ),
+            ("agent cycle [ms]", f"median {p['cycle_ms_median']:.1f}, max {p['cycle_ms_max']:.1f}"),
+        ]
+    rows += [
         ("result", str(path)),
     ]
     width = max(len(k) for k, _ in rows)
@@ -183,7 +201,13 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="simulate a planner on a scenario")
     run.add_argument("scenario", help="static1, static2, dynamic1, dynamic2 or complex")
-    run.add_argument("--method", default="cf", help="apf, cf or cf-fixed (default: cf)")
+    run.add_argument("--method", default="cf", help="apf, cf, cf-fixed or cfp (default: cf)")
+    run.add_argument(
+        "--mode",
+        default="lockstep",
+        help="lockstep (simulated time, deterministic; default) or realtime (wall clock)",
+    )
+    run.add_argument("--seed", type=int, default=0, help="seed of the random heuristics")
     run.add_argument("--out", help="output folder (default: out/SCENARIO-METHOD)")
     run.add_argument(
         "--goal",

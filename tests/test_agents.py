@@ -82,14 +82,16 @@ def test_cost_terms_match_numpy():
         clear = np.asarray(traces.clearance[i], float)
         goal = 100 * np.linalg.norm(ee[-1] - sc.goal_pos)
         path = 10 * np.sum(np.linalg.norm(np.diff(ee, axis=0), axis=1))
-        safe = 0.001 / max(clear.min(), 1e-3)
+        safe = 0.01 / max(clear.min(), 1e-3)
         lo, hi = np.asarray(world.model.q_lower), np.asarray(world.model.q_upper)
         joint = 10 * np.mean(np.sum(np.maximum(0, 0.1 - np.minimum(q - lo, hi - q)) ** 2, axis=1))
         assert_close(terms.goal[i], goal, 1e-3)
         assert_close(terms.path[i], path, 1e-3)
         assert_close(terms.safety[i], safe, 1e-6)
         assert_close(terms.joint_limits[i], joint, 1e-4)
-        assert float(terms.collision[i]) == (1e4 if clear.min() < 0 else 0.0)
+        hit = np.flatnonzero(clear < 0)
+        expected = 1e4 * (len(clear) - hit[0]) / len(clear) if len(hit) else 0.0
+        assert_close(terms.collision[i], expected, 1e-3)
     # the clearance in the trace agrees with the MuJoCo judge at the same configurations
     judge = ij.Judge(sc.robot, sc.obstacles)
     for k in (0, STEPS // 2, STEPS):

@@ -5,12 +5,14 @@
          + k_joint mean_t sum_i max(0, m - dist_i(q_t, limit))^2
          + k_manip mean_t 1 / (manipulability_t + 1e-3)
          + k_ws sum_t ||excursion of x_t outside the workspace box||^2
-         + k_collision [min_t clearance_t < 0]
+         + k_collision (T - t_c) / T   if the trace collides first at step t_c (of T steps)
 
 (x the end effector, clearance the judge-equivalent exact distance between the robot's spheres
 and the primitives). The first four terms and the workspace term follow public circular-field
 planners (docs/ALGORITHM section 3); joint-limit proximity and low manipulability are added for
-a manipulator. Weights are a pytree, so batches can vary them too.
+a manipulator. The collision penalty falls with the time of the first collision, so that among
+predictions that all collide (an obstacle predicted at constant velocity may sweep through every
+one) the one that stays free longest wins. Weights are a pytree, so batches can vary them too.
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ class CostWeights(PyTree):
 
 
 def default_cost_weights(dtype=jnp.float32) -> CostWeights:
-    """Starting values: k_goal 100, k_path 10, k_safe 0.001, k_ws 10 (public CF planners)."""
+    """Starting values: k_goal 100, k_path 10, k_ws 10 (public CF planners), k_safe 0.01."""
 
     def f(v):
         return jnp.asarray(v, dtype)
@@ -48,7 +50,7 @@ def default_cost_weights(dtype=jnp.float32) -> CostWeights:
         k_goal=f(100.0),
         k_rot=f(10.0),
         k_path=f(10.0),
-        k_safe=f(0.001),
+        k_safe=f(0.01),
         k_joint=f(10.0),
         joint_margin=f(0.1),
         k_manip=f(0.01),
@@ -88,7 +90,10 @@ def trajectory_cost(trace: AgentTrace, world: World, w: CostWeights) -> CostTerm
         0.0, trace.ee_pos - w.workspace_high
     )
     ws = w.k_ws * jnp.sum(excursion**2)
-    collision = w.k_collision * (min_clear < 0.0)
+    hits = trace.clearance < 0.0
+    steps = trace.clearance.shape[0]
+    first = jnp.where(jnp.any(hits), jnp.argmax(hits), steps)
+    collision = w.k_collision * (steps - first) / steps
     total = goal + rot + path + safety + joint + manip + ws + collision
     return CostTerms(
         goal=goal,

@@ -39,7 +39,7 @@ class PoolConfig:
     """Sizes and rules of the pool (times in s, distances in m)."""
 
     capacity: int = 12  # agent slots (static batch size)
-    horizon: int = 60  # steps per prediction (n_ps)
+    horizon: int = 40  # steps per prediction (n_ps)
     agent_dt: float = 0.05  # step of the predictions
     period: float = 0.1  # time between agent cycles (lockstep: every period/dt control steps)
     hysteresis: float = 0.9
@@ -130,11 +130,17 @@ class AgentPool:
     def active(self) -> np.ndarray:
         return np.array([a is not None for a in self.slots])
 
-    def _is_duplicate(self, field: np.ndarray) -> bool:
+    def _is_duplicate(self, params: ControlParams) -> bool:
+        """Same gains and field vectors within ``duplicate`` (max abs difference)."""
+        field = np.asarray(params.field)
+        gains = [np.asarray(x) for x in jax.tree.leaves(params.replace(field=params.field[:0]))]
         for a in self.slots:
-            if a is not None and np.max(np.abs(np.asarray(a.params.field) - field)) < (
+            if a is None or np.max(np.abs(np.asarray(a.params.field) - field)) >= (
                 self.config.duplicate
             ):
+                continue
+            other = jax.tree.leaves(a.params.replace(field=a.params.field[:0]))
+            if all(np.array_equal(x, np.asarray(y)) for x, y in zip(gains, other, strict=True)):
                 return True
         return False
 
@@ -145,7 +151,7 @@ class AgentPool:
         field = np.asarray(agent.params.field)
         if not np.all(np.isfinite(field)):
             raise ValueError(f"agent {agent.label!r} has non-finite field vectors")
-        if self._is_duplicate(field):
+        if self._is_duplicate(agent.params):
             return None
         free = [i for i, a in enumerate(self.slots) if a is None]
         if free:

@@ -224,8 +224,10 @@ class CFPPlanner:
             self.fallback = False
 
     def summary(self) -> dict[str, Any]:
-        ms = np.asarray(self.plan_ms) if self.plan_ms else np.zeros(1)
+        # the first cycle includes compiling the batch; the statistics are over the others
+        ms = np.asarray(self.plan_ms[1:]) if len(self.plan_ms) > 1 else np.zeros(1)
         return {
+            "first_cycle_ms": self.plan_ms[0] if self.plan_ms else 0.0,
             "cycles": self.cycle,
             "agents_created": self.pool.created,
             "agents_deleted": self.pool.deleted,

@@ -1,0 +1,210 @@
+"""The agent pool's rules, the CFP planner, and the lockstep and real-time loops."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import assert_close
+
+import icf_jax as ij
+from icf_jax.agents.pool import Agent, AgentPool, Evaluation, PoolConfig
+from icf_jax.agents.rollout import initial_state, make_params
+from icf_jax.control import nullspace_manipulability
+from icf_jax.planners.cfp import CFPPlanner
+from icf_jax.planners.planner import Decision, FixedPlanner
+from icf_jax.planners.registry import make_planner
+from icf_jax.robot.kinematics import forward_kinematics, jacobians
+from icf_jax.sim.simulate import build_world, simulate
+
+SMALL = PoolConfig(capacity=8, horizon=16, agent_dt=0.05, period=0.1)
+
+
+@pytest.fixture(scope="module")
+def static1():
+    sc = ij.load_scenario("static1")
+    return sc, build_world(sc)
+
+
+def _agent(world, value: float, label: str) -> Agent:
+    p = make_params(world.model, world.obstacles.capacity, "cf-fixed")
+    return Agent(p.replace(field=jnp.full_like(p.field, value)), label)
+
+
+def _evaluation(cost, t=0.0, horizon=16, ee=None):
+    n = len(cost)
+    return Evaluation(
+        t=t,
+        active=np.isfinite(cost),
+        cost=np.asarray(cost, float),
+        terms={},
+        min_clearance=np.ones(n),
+        goal_distance=np.ones(n),
+        ee_pos=np.zeros((n, horizon + 1, 3)) if ee is None else ee,
+        cp_pos=np.zeros((n, horizon + 1, 4, 3)),
+        cp_distance=np.ones((n, horizon + 1, 5, 1)),
+    )
+
+
+def test_selection_hysteresis_admission_and_deviation(static1):
+    _, world = static1
+    pool = AgentPool(world, dataclasses.replace(SMALL, capacity=4))
+    for i, v in enumerate((1.0, -1.0, 0.5, 0.0)):
+        assert pool.add(_agent(world, v, f"a{i}")) == i
+    # the same field vectors again: refused as a duplicate
+    assert pool.add(_agent(world, 0.05, "dup")) is None
+    # first selection: the cheapest; then switch only below 0.9 x the current best's cost
+    assert pool.select(_evaluation([10.0, 5.0, 7.0, 9.0])) == 1
+    assert pool.select(_evaluation([10.0, 5.0, 4.6, 9.0])) == 1  # 4.6 > 0.9 * 5
+    assert pool.select(_evaluation([10.0, 5.0, 4.4, 9.0])) == 2  # 4.4 < 4.5
+    assert pool.switches == 2
+    # a full pool admits a new agent only in place of one worse than its parent
+    pool.last = _evaluation([10.0, 5.0, 4.4, 9.0])
+    assert pool.add(Agent(_agent(world, 0.25, "c").params, "c", parent_cost=12.0)) is None
+    assert pool.add(Agent(_agent(world, 0.25, "c").params, "c", parent_cost=8.0)) == 0
+    assert pool.last.cost[0] == np.inf  # not evaluated yet: cannot be selected
+    # deviation: agents whose last prediction is > 5 cm from the real end effector now go
+    q = np.asarray(ij.PANDA_HOME)
+    ee = np.asarray(forward_kinematics(world.model, jnp.asarray(q, world.model.dtype)).ee_pos)
+    traj = np.broadcast_to(ee, (4, 17, 3)).copy()
+    traj[1] += [0.0, 0.2, 0.0]  # slot 1 went elsewhere
+    traj[3] += [0.0, 0.2, 0.0]  # so did slot 3...
+    pool.best = 3  # ...but it is the best, which is kept
+    pool.last = _evaluation([1.0, 2.0, 3.0, 4.0], ee=traj)
+    assert pool.prune(q, 0.1) == [1]
+    assert pool.slots[1] is None and pool.slots[3] is not None
+
+
+def test_pool_config_rejects_bad_values():
+    with pytest.raises(ValueError, match="capacity"):
+        PoolConfig(capacity=0)
+    with pytest.raises(ValueError, match="hysteresis"):
+        PoolConfig(hysteresis=1.5)
+    with pytest.raises(ValueError, match="agent_dt"):
+        PoolConfig(agent_dt=float("nan"))
+
+
+def test_nullspace_term_keeps_end_effector_and_raises_manipulability(static1):
+    _, world = static1
+    model = ij.panda(dtype=jnp.float64)
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        q = jnp.asarray(rng.uniform(model.q_lower * 0.8, model.q_upper * 0.8))
+        jac = jacobians(model, forward_kinematics(model, q)).ee
+        qdd = nullspace_manipulability(model, q, jac, jnp.float64(0.1), jnp.float64(0.01))
+        assert float(jnp.linalg.norm(jac @ qdd)) < 1e-6 * max(1.0, float(jnp.linalg.norm(qdd)))
+
+        def m2(q):
+            j = jacobians(model, forward_kinematics(model, q)).ee
+            return float(jnp.linalg.det(j @ j.T))
+
+        eps = 1e-4 / max(float(jnp.linalg.norm(qdd)), 1e-12)
+        assert m2(q + eps * qdd) >= m2(q)  # moving along the term does not lower manipulability
+
+
+def _short(sc, seconds):
+    return dataclasses.replace(sc, time_limit=seconds)
+
+
+def test_lockstep_is_deterministic_and_fallback_is_recorded(static1):
+    sc, world = static1
+    runs = []
+    for _ in range(2):
+        planner = CFPPlanner(world, config=SMALL, seed=7)
+        runs.append(simulate(_short(sc, 1.0), planner=planner, world=world))
+    a, b = runs
+    assert a.mode == "lockstep" and a.deadline_misses is None
+    assert a.steps == b.steps == 100
+    np.testing.assert_array_equal(a.q, b.q)
+    assert a.planner["cycles"] == 10  # start + one per 0.1 s
+    timing = ("first_cycle_ms", "cycle_ms_median", "cycle_ms_max")
+    assert {k: v for k, v in a.planner.items() if k not in timing} == {
+        k: v for k, v in b.planner.items() if k not in timing
+    }
+    # another seed changes the random agents' field vectors, and only theirs
+    state = initial_state(world.model, sc.q_start)
+    fields = []
+    for seed in (7, 8):
+        p = CFPPlanner(world, config=SMALL, seed=seed, spawn_per_cycle=0)
+        p.start(state)
+        fields.append({s.label: np.asarray(s.params.field) for s in p.pool.slots if s})
+    assert "base:random1" in fields[0] and "manip:goal" in fields[0]
+    np.testing.assert_array_equal(fields[0]["base:goal"], fields[1]["base:goal"])
+    assert not np.allclose(fields[0]["base:random1"], fields[1]["base:random1"])
+
+
+class _SlowPlanner(FixedPlanner):
+    """A planner whose every update takes 0.3 s of wall time (a stand-in for a big batch)."""
+
+    period = 0.1
+
+    def __init__(self, name, params):
+        super().__init__(name, params)
+        self.updates = 0
+
+    def update(self, state):
+        time.sleep(0.3)
+        self.updates += 1
+        return Decision(self.params)
+
+
+def test_realtime_loop_never_waits_for_the_planner(static1):
+    sc, world = static1
+    params = make_planner("cf", world, sc.q_start).params  # type: ignore[attr-defined]
+    planner = _SlowPlanner("slow", params)
+    res = simulate(_short(sc, 1.0), planner=planner, world=world, mode="realtime")
+    assert res.mode == "realtime"
+    assert res.steps == 100  # the control loop ran all its periods...
+    assert planner.updates <= 5  # ...while the planner delivered only a few decisions
+    assert isinstance(res.deadline_misses, int) and 0 <= res.deadline_misses <= res.steps
+    assert res.summary()["deadline_misses"] == res.deadline_misses
+    # the same reactive method in lockstep reaches the same state after 1 s (no decision
+    # changes its parameters), so the real-time loop integrated the same steps
+    lock = simulate(_short(sc, 1.0), planner=FixedPlanner("cf", params), world=world)
+    assert_close(res.q[-1], lock.q[-1], 1e-5)
+
+
+def test_realtime_cfp_runs_and_counts_misses(static1):
+    sc, world = static1
+    res = simulate(
+        _short(sc, 1.0), planner=CFPPlanner(world, config=SMALL), world=world, mode="realtime"
+    )
+    assert res.steps == 100 and res.planner["cycles"] >= 2
+    assert 0 <= res.deadline_misses <= res.steps  # type: ignore[operator]
+
+
+def test_cfp_reaches_the_goal_in_static1(static1):
+    sc, world = static1
+    res = simulate(sc, planner=CFPPlanner(world), world=world)
+    assert res.success, res.summary()
+    assert res.min_clearance > 0
+    assert res.planner["agents_created"] >= 7
+
+
+def test_unknown_loop_mode_is_rejected(static1):
+    sc, world = static1
+    with pytest.raises(ValueError, match="loop mode 'fast'"):
+        simulate(sc, "cf", world=world, mode="fast")
+    with pytest.raises(ValueError, match="unknown heuristics"):
+        CFPPlanner(world, heuristics=("nearest",))
+    with pytest.raises(ValueError, match="unknown method 'cfx'"):
+        make_planner("cfx", world, sc.q_start)
+
+
+def test_batched_agents_use_one_compilation_for_new_pools(static1):
+    sc, world = static1
+    from icf_jax.agents import pool as pool_module
+
+    state = initial_state(world.model, sc.q_start)
+    p1 = CFPPlanner(world, config=SMALL, seed=1)
+    p1.start(state)
+    before = pool_module._evaluate._cache_size()
+    p2 = CFPPlanner(world, config=SMALL, seed=2)
+    p2.start(state.replace(t=jnp.asarray(0.5, state.t.dtype)))
+    p2.update(state)
+    assert pool_module._evaluate._cache_size() == before
+    jax.block_until_ready(p2.pool.best_params(0.01).field)
