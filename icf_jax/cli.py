@@ -149,7 +149,9 @@ def _run(args: argparse.Namespace) -> int:
     if args.goal is not None:
         scenario = _check_goal(scenario, args.goal)
     world = build_world(scenario)
-    planner = make_planner(args.method, world, scenario.q_start, seed=args.seed, **overrides)
+    planner = make_planner(
+        args.method, world, scenario.q_start, seed=args.seed, overrides=overrides
+    )
     result = simulate(
         scenario, planner=planner, world=world, mode=args.mode, progress=not args.quiet
     )

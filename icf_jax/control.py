@@ -75,6 +75,7 @@ def nullspace_manipulability(
     """Unit-gain nullspace acceleration toward higher manipulability: the gradient of
     det(J J^T) = m^2 (finite at singularities, unlike that of m) projected on the nullspace of
     the end-effector Jacobian, so the end-effector motion is unchanged to first order."""
+
     def manip_sq(q):
         jac = jacobians(model, forward_kinematics(model, q)).ee
         return jnp.linalg.det(jac @ jac.T)

@@ -103,6 +103,11 @@ def main() -> None:
                 f"points={n_points} agents={n_agents}: compile {max(first - run, 0):.2f} s, "
                 f"run {run:.3f} s, {rate:,.0f} agent-steps/s, finite={ok}"
             )
+            if not args.no_write:  # after every row, so a cut-off run keeps what it measured
+                write(rows, args.steps, device)
+
+
+def write(rows, steps: int, device: str) -> None:
     lines = [
         "| cloud points | agents | compile [s] | run [s] | agent-steps/s |",
         "|---:|---:|---:|---:|---:|",
@@ -112,17 +117,14 @@ def main() -> None:
         [
             f"### Predictive agents on {jax.default_backend().upper()}",
             "",
-            f"`predict_batch`: {args.steps} steps per agent, `cf-fixed` with random field vectors, "
+            f"`predict_batch`: {steps} steps per agent, `cf-fixed` with random field vectors, "
             "5 control points, trace recorded every step (`python scripts/bench_agents.py`).",
             f"Device: {device}. Date: {today()}.",
             "",
             *lines,
         ]
     )
-    print(body)
-    if not args.no_write:
-        update_section(DOCS, f"agents-{jax.default_backend()}", body, "Benchmarks")
-        print(f"wrote {DOCS}")
+    update_section(DOCS, f"agents-{jax.default_backend()}", body, "Benchmarks")
 
 
 if __name__ == "__main__":

@@ -158,9 +158,7 @@ class AgentPool:
             slot = free[0]
         else:
             cost = self.last.cost if self.last is not None else np.full(len(self.slots), np.inf)
-            worse = [
-                i for i in np.argsort(-cost) if i != self.best and cost[i] > agent.parent_cost
-            ]
+            worse = [i for i in np.argsort(-cost) if i != self.best and cost[i] > agent.parent_cost]
             if not worse:
                 return None
             slot = int(worse[0])
@@ -223,9 +221,7 @@ class AgentPool:
             t=float(state.t),
             active=active,
             cost=cost,
-            terms={
-                f.name: np.asarray(getattr(terms, f.name)) for f in dataclasses.fields(terms)
-            },
+            terms={f.name: np.asarray(getattr(terms, f.name)) for f in dataclasses.fields(terms)},
             min_clearance=np.min(trace.clearance, axis=1),
             goal_distance=np.linalg.norm(trace.ee_pos[:, -1] - goal, axis=-1),
             ee_pos=np.asarray(trace.ee_pos),
@@ -251,8 +247,8 @@ class AgentPool:
 
     def best_params(self, dt: float) -> ControlParams:
         """The best agent's parameters for the real robot's control period ``dt``."""
-        if self.best is None or self.slots[self.best] is None:
+        agent = None if self.best is None else self.slots[self.best]
+        if agent is None:
             raise RuntimeError("no best agent selected yet")
-        params = self.slots[self.best].params
+        params = agent.params
         return params.replace(dt=jnp.asarray(dt, params.dt.dtype))
-

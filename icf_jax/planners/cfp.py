@@ -83,7 +83,7 @@ class CFPPlanner:
         real_dt: float = 0.01,
         spawn_per_cycle: int = 2,
         seed: int = 0,
-        **overrides: float,
+        overrides: dict[str, float] | None = None,
     ):
         unknown = set(heuristics) - set(HEURISTICS)
         if unknown:
@@ -104,8 +104,16 @@ class CFPPlanner:
         self.heuristics = tuple(names)
         dt = self.config.agent_dt
         self.param_sets = [
-            (label, make_params(world.model, world.obstacles.capacity, "cf-fixed", dt=dt,
-                                **{**overrides, **extra}))
+            (
+                label,
+                make_params(
+                    world.model,
+                    world.obstacles.capacity,
+                    "cf-fixed",
+                    dt=dt,
+                    **{**(overrides or {}), **extra},
+                ),
+            )
             for label, extra in param_sets
         ]
         self.fallback = False

@@ -21,11 +21,11 @@ def make_planner(
     *,
     seed: int = 0,
     pool: PoolConfig | None = None,
-    **overrides: float,
+    overrides: dict[str, float] | None = None,
 ) -> Planner:
     """The planner of ``method`` for ``world`` (``overrides``: controller parameters)."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; expected one of {sorted(METHODS)}")
     if method in REACTIVE_METHODS:
-        return FixedPlanner(method, reactive_params(world, q_start, method, **overrides))
-    return CFPPlanner(world, config=pool, seed=seed, **overrides)
+        return FixedPlanner(method, reactive_params(world, q_start, method, **(overrides or {})))
+    return CFPPlanner(world, config=pool, seed=seed, overrides=overrides)

@@ -160,7 +160,8 @@ class _Loop:
         start = self.judge.clearance(scenario.q_start, 0.0)
         self.ts, self.qs = [0.0], [np.asarray(scenario.q_start, dtype=np.float64)]
         self.ees: list[np.ndarray] = []
-        self.cls, self.iters = [start.distance], []
+        self.cls = [start.distance]
+        self.iters: list[float] = []
         self.min_cl, self.pair = start.distance, (start.robot_geom, start.obstacle)
         self.reason, self.err_pos, self.err_rot = "timeout", np.inf, np.inf
         self.stall_steps = int(round(STALL_WINDOW / dt))
@@ -298,7 +299,6 @@ def _lockstep(loop: _Loop, planner: Planner, params, state, world, n_steps, bar)
         if bar is not None and k % 50 == 0:
             bar.update(50)
             bar.set_postfix(err=f"{loop.err_pos:.3f}", clear=f"{loop.cls[-1]:.3f}")
-    return None
 
 
 def _realtime(loop: _Loop, planner: Planner, params, state, world, n_steps, bar) -> int:
