@@ -1,0 +1,1 @@
+"""Global pre-planning: OMPL in a worker process, and information extraction."""

@@ -1,0 +1,152 @@
+"""One joint-space plan with OMPL (PRM, RRT*, RRTConnect), run inside the worker process.
+
+The state space is the arm's joint box; validity is :class:`SphereValidity` (collision spheres
+against the obstacles, frozen at their positions at the request time) with a coarse checking
+resolution (a fraction of the space's extent, OMPL's convention). The solution is interpolated to
+exactly ``num_states`` states so the extraction has one static shape. RRT* spends its whole time
+budget improving the path; PRM and RRTConnect return at their first solution.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+
+from ..robot.model import RobotSource
+from ..world.primitives import Obstacle
+from .validity import SphereValidity
+
+PLANNERS = ("prm", "rrtstar", "rrtconnect")
+
+
+@dataclasses.dataclass(frozen=True)
+class PlanRequest:
+    """What the worker needs for one plan (picklable; obstacles static at their positions)."""
+
+    robot: RobotSource
+    obstacles: tuple[Obstacle, ...]
+    q_start: tuple[float, ...]
+    q_goal: tuple[float, ...]
+    planner: str = "prm"
+    time_budget: float = 1.0  # s of planning
+    resolution: float = 0.01  # validity checking resolution, fraction of the space extent
+    num_states: int = 32
+    margin: float = 0.005  # m of clearance a valid state keeps
+    simplify: float = 0.05  # s of path simplification after solving (0: none)
+    request_id: int = 0
+
+    def __post_init__(self):
+        if self.planner not in PLANNERS:
+            raise ValueError(f"unknown global planner {self.planner!r}; expected one of {PLANNERS}")
+        if not self.time_budget > 0 or not 0 < self.resolution < 1 or self.num_states < 2:
+            raise ValueError(
+                f"bad plan request: time_budget={self.time_budget} (> 0), resolution="
+                f"{self.resolution} (in (0, 1)), num_states={self.num_states} (>= 2)"
+            )
+
+
+@dataclasses.dataclass
+class PlanResponse:
+    request_id: int
+    status: str  # "solved", "no path", "invalid start", "invalid goal", "timeout", "crashed"
+    path: np.ndarray | None  # (num_states, num_joints) [rad]
+    planning_time: float  # s
+    checks: int  # validity checks
+    checks_per_s: float
+    planner: str
+
+    @property
+    def solved(self) -> bool:
+        return self.status == "solved"
+
+
+def obstacles_at(obstacles, t: float) -> tuple[Obstacle, ...]:
+    """Static copies of ``obstacles`` at their positions at time ``t`` (a planning snapshot)."""
+    from ..world.primitives import Motion
+
+    return tuple(
+        dataclasses.replace(ob, pos=tuple(float(x) for x in ob.position_at(t)), motion=Motion())
+        for ob in obstacles
+    )
+
+
+_CHECKERS: dict[tuple, SphereValidity] = {}
+
+
+def plan(request: PlanRequest) -> PlanResponse:
+    """Solve one request (blocking; holds the GIL, hence the worker process)."""
+    from ompl import base as ob
+    from ompl import geometric as og
+    from ompl import util as ou
+
+    ou.setLogLevel(ou.LOG_WARN)
+    key = (request.robot, request.obstacles, request.margin)
+    checker = _CHECKERS.get(key)
+    if checker is None:
+        _CHECKERS.clear()
+        checker = _CHECKERS[key] = SphereValidity(request.robot, request.obstacles, request.margin)
+    checks0 = checker.checks
+    n = len(request.q_start)
+    lo, hi = checker.mj.jnt_range[:n, 0], checker.mj.jnt_range[:n, 1]
+
+    def response(status, path=None, elapsed=0.0):
+        checks = checker.checks - checks0
+        return PlanResponse(
+            request.request_id,
+            status,
+            path,
+            elapsed,
+            checks,
+            checks / elapsed if elapsed > 0 else 0.0,
+            request.planner,
+        )
+
+    for name, q in (("start", request.q_start), ("goal", request.q_goal)):
+        if not checker.valid(np.asarray(q)):
+            return response(f"invalid {name}")
+    space = ob.RealVectorStateSpace(n)
+    bounds = ob.RealVectorBounds(n)
+    for i in range(n):
+        bounds.setLow(i, float(lo[i]))
+        bounds.setHigh(i, float(hi[i]))
+    space.setBounds(bounds)
+    setup = og.SimpleSetup(space)
+    buf = np.empty(n)
+
+    def valid(state) -> bool:
+        for i in range(n):
+            buf[i] = state[i]
+        return checker.valid(buf)
+
+    setup.setStateValidityChecker(valid)
+    start, goal = space.allocState(), space.allocState()
+    for i in range(n):
+        start[i], goal[i] = float(request.q_start[i]), float(request.q_goal[i])
+    setup.setStartAndGoalStates(start, goal)
+    si = setup.getSpaceInformation()
+    si.setStateValidityCheckingResolution(request.resolution)
+    planner = {"prm": og.PRM, "rrtstar": og.RRTstar, "rrtconnect": og.RRTConnect}[request.planner]
+    setup.setPlanner(planner(si))
+    t0 = time.perf_counter()
+    status = setup.solve(request.time_budget)
+    if not setup.haveExactSolutionPath():
+        return response("no path", elapsed=time.perf_counter() - t0)
+    del status
+    if request.simplify > 0:
+        setup.simplifySolution(request.simplify)
+    path = setup.getSolutionPath()
+    raw = np.array([[path.getState(k)[i] for i in range(n)] for k in range(path.getStateCount())])
+    states = resample(raw, request.num_states)
+    return response("solved", states, time.perf_counter() - t0)
+
+
+def resample(path: np.ndarray, num_states: int) -> np.ndarray:
+    """``num_states`` states at equal joint-space arc length along a piecewise-linear path."""
+    seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    if s[-1] <= 0:
+        return np.repeat(path[:1], num_states, axis=0)
+    target = np.linspace(0.0, s[-1], num_states)
+    return np.stack([np.interp(target, s, path[:, i]) for i in range(path.shape[1])], axis=1)

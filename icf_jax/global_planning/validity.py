@@ -1,0 +1,104 @@
+"""Validity of joint configurations: the robot's collision spheres against static primitives.
+
+MuJoCo's C kinematics places the sphere geoms (microseconds per configuration) and a NumPy
+signed-distance function of every sphere to every primitive (vectorised over spheres and
+obstacles, and over configurations in :meth:`SphereValidity.clearance_batch`) gives the
+clearance. Used by the OMPL worker, so it imports neither JAX nor OMPL.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import mujoco
+import numpy as np
+
+from ..robot.model import RobotSource
+from ..world.primitives import Obstacle
+
+
+def primitive_distance(
+    shape: np.ndarray, size: np.ndarray, pos: np.ndarray, rot: np.ndarray, points: np.ndarray
+) -> np.ndarray:
+    """Signed distance [m] of ``points`` (m, 3) to primitives (n,): (m, n), negative inside.
+
+    ``shape`` holds "sphere", "box" or "cylinder" (z axis) per primitive, ``size`` (n, 3) the
+    radius / half extents / (radius, half height), ``rot`` (n, 3, 3) the world-from-local rotations.
+    """
+    # local coordinates R^T (p - c) as row vectors: (p - c) R, one matmul per obstacle
+    local = np.matmul(points[None, :, :] - pos[:, None, :], rot).transpose(1, 0, 2)
+    out = np.empty(local.shape[:2])
+    for kind in ("sphere", "box", "cylinder"):
+        j = np.flatnonzero(shape == kind)
+        if not len(j):
+            continue
+        p, s = local[:, j], size[j]
+        if kind == "sphere":
+            out[:, j] = np.linalg.norm(p, axis=-1) - s[:, 0]
+            continue
+        if kind == "box":
+            q = np.abs(p) - s
+        else:
+            q = np.stack(
+                [np.linalg.norm(p[..., :2], axis=-1) - s[:, 0], np.abs(p[..., 2]) - s[:, 1]], -1
+            )
+        out[:, j] = np.linalg.norm(np.maximum(q, 0.0), axis=-1) + np.minimum(q.max(axis=-1), 0.0)
+    return out
+
+
+class SphereValidity:
+    """Clearance [m] between the robot's collision spheres and static obstacles."""
+
+    def __init__(
+        self, robot: RobotSource, obstacles: Sequence[Obstacle], margin: float = 0.0
+    ) -> None:
+        self.mj = robot.mjmodel()
+        self.data = mujoco.MjData(self.mj)
+        sphere = int(mujoco.mjtGeom.mjGEOM_SPHERE)
+        self.spheres = np.array(
+            [
+                g
+                for g in range(self.mj.ngeom)
+                if int(self.mj.geom_type[g]) == sphere
+                and (self.mj.geom_contype[g] or self.mj.geom_conaffinity[g])
+                and int(self.mj.geom_bodyid[g]) != 0
+            ]
+        )
+        self.radius = self.mj.geom_size[self.spheres, 0].copy()
+        self.margin = float(margin)
+        self.shape = np.array([ob.shape for ob in obstacles])
+        size = np.zeros((len(obstacles), 3))
+        for j, ob in enumerate(obstacles):
+            size[j, : len(ob.size)] = ob.size
+        self.size = size
+        self.pos = np.array([ob.pos for ob in obstacles], dtype=float).reshape(-1, 3)
+        self.rot = np.array([ob.rot for ob in obstacles], dtype=float).reshape(-1, 3, 3)
+        self.checks = 0
+
+    def sphere_centres(self, q: np.ndarray) -> np.ndarray:
+        self.data.qpos[: len(q)] = q
+        mujoco.mj_kinematics(self.mj, self.data)
+        return self.data.geom_xpos[self.spheres]
+
+    def clearance(self, q: np.ndarray) -> float:
+        """Minimum over spheres and obstacles of (signed distance - radius); inf without any."""
+        self.checks += 1
+        if len(self.shape) == 0:
+            return float("inf")
+        centres = self.sphere_centres(np.asarray(q, dtype=float))
+        d = primitive_distance(self.shape, self.size, self.pos, self.rot, centres)
+        return float(np.min(d - self.radius[:, None]))
+
+    def clearance_batch(self, qs: np.ndarray) -> np.ndarray:
+        """:meth:`clearance` of many configurations (k, n) at once: (k,)."""
+        qs = np.atleast_2d(np.asarray(qs, dtype=float))
+        self.checks += len(qs)
+        if len(self.shape) == 0:
+            return np.full(len(qs), np.inf)
+        centres = np.stack([self.sphere_centres(q).copy() for q in qs])  # (k, s, 3)
+        k, s = centres.shape[:2]
+        d = primitive_distance(self.shape, self.size, self.pos, self.rot, centres.reshape(-1, 3))
+        return np.min((d.reshape(k, s, -1) - self.radius[None, :, None]).reshape(k, -1), axis=1)
+
+    def valid(self, q: np.ndarray) -> bool:
+        return self.clearance(q) > self.margin

@@ -1,0 +1,148 @@
+"""The OMPL pre-planner in its own process (OMPL's bindings hold the GIL during ``solve()``).
+
+Protocol: the parent sends a :class:`PlanRequest` through a pipe, the worker answers with a
+:class:`PlanResponse`; one request at a time. The parent never blocks unless it asks to
+(:meth:`PlannerWorker.wait`): :meth:`PlannerWorker.poll` returns at once. A request that has not
+been answered by its deadline (time budget + ``grace`` by default) is abandoned: the worker is
+killed and restarted and a ``timeout`` response is returned; a worker that dies mid-plan is
+detected, restarted, and reported as ``crashed``. The caller carries on with its current agents
+(or the fallback) meanwhile.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import time
+from multiprocessing.connection import Connection
+
+from .ompl_plan import PlanRequest, PlanResponse
+
+
+def _serve(conn: Connection) -> None:
+    from .ompl_plan import plan
+
+    while True:
+        try:
+            request = conn.recv()
+        except EOFError:
+            break
+        if request is None:
+            break
+        conn.send(plan(request))
+    conn.close()
+    os._exit(0)  # skip interpreter teardown (OMPL's bindings report leaks at exit)
+
+
+class PlannerWorker:
+    """A restartable OMPL worker process (see the module docstring)."""
+
+    def __init__(self, grace: float = 2.0):
+        self.grace = grace
+        self.ctx = mp.get_context("spawn")
+        self.process: mp.process.BaseProcess | None = None
+        self.conn: Connection | None = None
+        self.pending: PlanRequest | None = None
+        self.deadline = 0.0
+        self.sent_at = 0.0
+        self.restarts = 0
+        self.failures: list[str] = []
+        self._start()
+
+    def _start(self) -> None:
+        parent, child = self.ctx.Pipe()
+        self.process = self.ctx.Process(target=_serve, args=(child,), daemon=True, name="icf-ompl")
+        self.process.start()
+        child.close()
+        self.conn = parent
+
+    def restart(self) -> None:
+        """Kill the worker (if alive) and start a fresh one."""
+        if self.process is not None and self.process.is_alive():
+            self.process.kill()
+            self.process.join(timeout=5)
+        if self.conn is not None:
+            self.conn.close()
+        self.pending = None
+        self.restarts += 1
+        self._start()
+
+    @property
+    def busy(self) -> bool:
+        return self.pending is not None
+
+    @property
+    def pid(self) -> int | None:
+        return None if self.process is None else self.process.pid
+
+    def submit(self, request: PlanRequest, deadline: float | None = None) -> None:
+        """Send ``request``; it is abandoned after ``deadline`` s (default: budget + grace)."""
+        if self.pending is not None:
+            raise RuntimeError("the worker is busy; poll() until its response arrives")
+        assert self.conn is not None
+        self.sent_at = time.perf_counter()
+        limit = request.time_budget + self.grace if deadline is None else deadline
+        self.deadline = self.sent_at + limit
+        self.conn.send(request)
+        self.pending = request
+
+    def _failed(self, status: str) -> PlanResponse:
+        request = self.pending
+        assert request is not None
+        elapsed = time.perf_counter() - self.sent_at
+        self.failures.append(status)
+        self.restart()
+        return PlanResponse(request.request_id, status, None, elapsed, 0, 0.0, request.planner)
+
+    def poll(self) -> PlanResponse | None:
+        """The response if it is there, a failure response if the worker died or ran out of
+        time, else None; never blocks."""
+        if self.pending is None:
+            return None
+        assert self.conn is not None and self.process is not None
+        try:
+            if self.conn.poll():
+                response = self.conn.recv()
+                self.pending = None
+                return response
+        except (EOFError, OSError):
+            return self._failed("crashed")
+        if not self.process.is_alive():
+            return self._failed("crashed")
+        if time.perf_counter() > self.deadline:
+            return self._failed("timeout")
+        return None
+
+    def wait(self, timeout: float | None = None) -> PlanResponse | None:
+        """Block until :meth:`poll` has an answer (or ``timeout`` s passed: None)."""
+        end = None if timeout is None else time.perf_counter() + timeout
+        while True:
+            response = self.poll()
+            if response is not None or self.pending is None:
+                return response
+            if end is not None and time.perf_counter() > end:
+                return None
+            assert self.conn is not None
+            self.conn.poll(0.01)
+
+    def close(self) -> None:
+        if self.process is None:
+            return
+        try:
+            if self.pending is None and self.conn is not None:
+                self.conn.send(None)
+            self.process.join(timeout=2)
+        except (BrokenPipeError, OSError):
+            pass
+        if self.process.is_alive():
+            self.process.kill()
+            self.process.join(timeout=5)
+        if self.conn is not None:
+            self.conn.close()
+        self.process = None
+
+    def __enter__(self) -> PlannerWorker:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
