@@ -150,7 +150,7 @@ def _run(args: argparse.Namespace) -> int:
         scenario = _check_goal(scenario, args.goal)
     world = build_world(scenario)
     planner = make_planner(
-        args.method, world, scenario.q_start, seed=args.seed, overrides=overrides
+        args.method, world, scenario, seed=args.seed, mode=args.mode, overrides=overrides
     )
     result = simulate(
         scenario, planner=planner, world=world, mode=args.mode, progress=not args.quiet

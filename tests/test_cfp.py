@@ -154,7 +154,7 @@ class _SlowPlanner(FixedPlanner):
 
 def test_realtime_loop_never_waits_for_the_planner(static1):
     sc, world = static1
-    params = make_planner("cf", world, sc.q_start).params  # type: ignore[attr-defined]
+    params = make_planner("cf", world, sc).params  # type: ignore[attr-defined]
     planner = _SlowPlanner("slow", params)
     res = simulate(_short(sc, 1.0), planner=planner, world=world, mode="realtime")
     assert res.mode == "realtime"
@@ -192,7 +192,7 @@ def test_unknown_loop_mode_is_rejected(static1):
     with pytest.raises(ValueError, match="unknown heuristics"):
         CFPPlanner(world, heuristics=("nearest",))
     with pytest.raises(ValueError, match="unknown method 'cfx'"):
-        make_planner("cfx", world, sc.q_start)
+        make_planner("cfx", world, sc)
 
 
 def test_batched_agents_use_one_compilation_for_new_pools(static1):

@@ -14,9 +14,13 @@ What the pool decides (host side, NumPy):
   ``hysteresis`` (0.9) times the current best's cost of the same cycle;
 - deletion: an agent whose previous prediction, at the current time, is more than ``deviation``
   from the real end effector is removed (the real robot went elsewhere); the best is kept;
-- admission: a new agent takes a free slot, or replaces the worst agent whose cost is above the
-  cost of the agent it was derived from; agents with (nearly) the same field vectors as an
-  existing one are refused.
+- admission: a new agent takes a free slot, or replaces the worst agent (not the best, not one
+  admitted since the last evaluation) whose cost is above the cost of the agent it was derived
+  from; agents with the same gains and (nearly) the same field vectors as an existing one are
+  refused;
+- the fallback (:func:`switch_fallback`): on when no prediction is collision-free, off again as
+  soon as one is feasible — collision-free and ending at the goal or at least ``progress``
+  closer to it than the robot is now.
 """
 
 from __future__ import annotations
@@ -121,6 +125,7 @@ class AgentPool:
         self.slots: list[Agent | None] = [None] * self.config.capacity
         self.best: int | None = None
         self.last: Evaluation | None = None
+        self.fresh: set[int] = set()  # slots filled since the last evaluation
         self.created = 0
         self.deleted = 0
         self.switches = 0
@@ -164,6 +169,7 @@ class AgentPool:
             slot = int(worse[0])
             self.deleted += 1
         self.slots[slot] = agent
+        self.fresh.add(slot)
         if self.last is not None:  # not evaluated yet: cannot be selected before the next cycle
             self.last.cost[slot] = np.inf
             self.last.active[slot] = False
@@ -180,6 +186,7 @@ class AgentPool:
     def clear(self) -> None:
         self.slots = [None] * self.config.capacity
         self.best, self.last = None, None
+        self.fresh.clear()
 
     # -- one cycle ----------------------------------------------------------------------------
     def prune(self, q: np.ndarray, t: float) -> list[int]:
@@ -229,6 +236,7 @@ class AgentPool:
             cp_distance=np.asarray(trace.cp_distance),
         )
         self.last = ev
+        self.fresh.clear()
         return ev
 
     def select(self, ev: Evaluation) -> int:
@@ -252,3 +260,31 @@ class AgentPool:
             raise RuntimeError("no best agent selected yet")
         params = agent.params
         return params.replace(dt=jnp.asarray(dt, params.dt.dtype))
+
+
+def switch_fallback(
+    current: bool, ev: Evaluation, goal_distance_now: float, cfg: PoolConfig
+) -> bool:
+    """The fallback's next state after an evaluation (see the module docstring)."""
+    safe = ev.active & (ev.min_clearance > 0)
+    reached = ev.goal_distance < cfg.goal_tolerance
+    feasible = safe & (reached | (ev.goal_distance < goal_distance_now - cfg.progress))
+    if not safe.any():
+        return True
+    if feasible.any():
+        return False
+    return current
+
+
+def pool_summary(pool: AgentPool, cycle_ms: list[float]) -> dict:
+    """Counters of a run; the first cycle (which compiles the batch) is reported apart."""
+    ms = np.asarray(cycle_ms[1:]) if len(cycle_ms) > 1 else np.zeros(1)
+    return {
+        "first_cycle_ms": cycle_ms[0] if cycle_ms else 0.0,
+        "cycles": len(cycle_ms),
+        "agents_created": pool.created,
+        "agents_deleted": pool.deleted,
+        "best_switches": pool.switches,
+        "cycle_ms_median": float(np.median(ms)),
+        "cycle_ms_max": float(np.max(ms)),
+    }

@@ -11,26 +11,32 @@ detected, restarted, and reported as ``crashed``. The caller carries on with its
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import os
+import subprocess
+import sys
 import time
 from multiprocessing.connection import Connection
 
 from .ompl_plan import PlanRequest, PlanResponse
 
 
-def _serve(conn: Connection) -> None:
+def _serve(inbox: Connection, outbox: Connection) -> None:
     from .ompl_plan import plan
 
     while True:
         try:
-            request = conn.recv()
+            request = inbox.recv()
         except EOFError:
             break
         if request is None:
             break
-        conn.send(plan(request))
-    conn.close()
+        try:
+            response = plan(request)
+        except Exception as err:  # reported to the parent, the worker stays up
+            response = PlanResponse(
+                request.request_id, f"error: {err!r}", None, 0.0, 0, 0.0, request.planner
+            )
+        outbox.send(response)
     os._exit(0)  # skip interpreter teardown (OMPL's bindings report leaks at exit)
 
 
@@ -39,9 +45,9 @@ class PlannerWorker:
 
     def __init__(self, grace: float = 2.0):
         self.grace = grace
-        self.ctx = mp.get_context("spawn")
-        self.process: mp.process.BaseProcess | None = None
-        self.conn: Connection | None = None
+        self.process: subprocess.Popen | None = None
+        self.conn: Connection | None = None  # responses
+        self.outbox: Connection | None = None  # requests
         self.pending: PlanRequest | None = None
         self.deadline = 0.0
         self.sent_at = 0.0
@@ -50,19 +56,36 @@ class PlannerWorker:
         self._start()
 
     def _start(self) -> None:
-        parent, child = self.ctx.Pipe()
-        self.process = self.ctx.Process(target=_serve, args=(child,), daemon=True, name="icf-ompl")
-        self.process.start()
-        child.close()
-        self.conn = parent
+        # a fresh interpreter (``python -m``) rather than multiprocessing: it works the same from
+        # scripts without a main guard, notebooks and the test runner
+        req_r, req_w = os.pipe()
+        res_r, res_w = os.pipe()
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", __name__, str(req_r), str(res_w)],
+            pass_fds=(req_r, res_w),
+            stdin=subprocess.DEVNULL,
+        )
+        os.close(req_r)
+        os.close(res_w)
+        self.outbox = Connection(req_w, readable=False)
+        self.conn = Connection(res_r, writable=False)
+
+    def _alive(self) -> bool:
+        return self.process is not None and self.process.poll() is None
+
+    def _stop(self) -> None:
+        if self._alive():
+            assert self.process is not None
+            self.process.kill()
+            self.process.wait(timeout=5)
+        for c in (self.conn, self.outbox):
+            if c is not None:
+                c.close()
+        self.conn = self.outbox = None
 
     def restart(self) -> None:
         """Kill the worker (if alive) and start a fresh one."""
-        if self.process is not None and self.process.is_alive():
-            self.process.kill()
-            self.process.join(timeout=5)
-        if self.conn is not None:
-            self.conn.close()
+        self._stop()
         self.pending = None
         self.restarts += 1
         self._start()
@@ -79,11 +102,17 @@ class PlannerWorker:
         """Send ``request``; it is abandoned after ``deadline`` s (default: budget + grace)."""
         if self.pending is not None:
             raise RuntimeError("the worker is busy; poll() until its response arrives")
-        assert self.conn is not None
+        assert self.outbox is not None
         self.sent_at = time.perf_counter()
         limit = request.time_budget + self.grace if deadline is None else deadline
         self.deadline = self.sent_at + limit
-        self.conn.send(request)
+        try:
+            self.outbox.send(request)
+        except (BrokenPipeError, OSError):
+            self.pending = request
+            self.failures.append("crashed")
+            self.restart()
+            self.outbox.send(request)
         self.pending = request
 
     def _failed(self, status: str) -> PlanResponse:
@@ -99,7 +128,7 @@ class PlannerWorker:
         time, else None; never blocks."""
         if self.pending is None:
             return None
-        assert self.conn is not None and self.process is not None
+        assert self.conn is not None
         try:
             if self.conn.poll():
                 response = self.conn.recv()
@@ -107,7 +136,7 @@ class PlannerWorker:
                 return response
         except (EOFError, OSError):
             return self._failed("crashed")
-        if not self.process.is_alive():
+        if not self._alive():
             return self._failed("crashed")
         if time.perf_counter() > self.deadline:
             return self._failed("timeout")
@@ -129,16 +158,12 @@ class PlannerWorker:
         if self.process is None:
             return
         try:
-            if self.pending is None and self.conn is not None:
-                self.conn.send(None)
-            self.process.join(timeout=2)
-        except (BrokenPipeError, OSError):
+            if self.pending is None and self.outbox is not None:
+                self.outbox.send(None)
+                self.process.wait(timeout=2)
+        except (BrokenPipeError, OSError, subprocess.TimeoutExpired):
             pass
-        if self.process.is_alive():
-            self.process.kill()
-            self.process.join(timeout=5)
-        if self.conn is not None:
-            self.conn.close()
+        self._stop()
         self.process = None
 
     def __enter__(self) -> PlannerWorker:
@@ -146,3 +171,9 @@ class PlannerWorker:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+if __name__ == "__main__":
+    _serve(
+        Connection(int(sys.argv[1]), writable=False), Connection(int(sys.argv[2]), readable=False)
+    )

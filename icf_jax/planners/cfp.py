@@ -12,8 +12,8 @@ cycle (``PoolConfig.period`` of robot time):
    obstacle j, new agents are made from that agent with the field vectors of obstacle j (all
    control points) replaced by each heuristic evaluated at that predicted moment — best agents
    first, at most ``spawn_per_cycle`` such encounters per cycle, duplicates refused;
-5. the fallback: switched on when no prediction is collision-free, off again as soon as one is
-   feasible — collision-free and ending at the goal or at least ``progress`` closer to it.
+5. the fallback (``switch_fallback``): on when no prediction is collision-free, off again as
+   soon as one is feasible.
 """
 
 from __future__ import annotations
@@ -27,7 +27,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..agents.batch import snapshot_world
-from ..agents.pool import Agent, AgentPool, Evaluation, PoolConfig
+from ..agents.pool import (
+    Agent,
+    AgentPool,
+    Evaluation,
+    PoolConfig,
+    pool_summary,
+    switch_fallback,
+)
 from ..agents.rollout import ControlParams, RobotState, World, make_params
 from ..fields.heuristics import HEURISTICS, field_vectors
 from ..robot.kinematics import forward_kinematics
@@ -97,7 +104,7 @@ class CFPPlanner:
         self.real_dt = real_dt
         self.spawn_per_cycle = spawn_per_cycle
         self.key = jax.random.PRNGKey(seed)
-        self.cycle = 0
+        self.calls = 0  # heuristic evaluations so far (each draws its own random key)
         names = [h for h in heuristics if h != "random"]
         if "random" in heuristics:
             names += ["random"] * num_random
@@ -123,7 +130,8 @@ class CFPPlanner:
     # -- helpers ------------------------------------------------------------------------------
     def _field_sets(self, t: float, agent_t: float, points, velocities) -> np.ndarray:
         assert self.start_pos is not None
-        key = jax.random.fold_in(self.key, self.cycle)
+        key = jax.random.fold_in(self.key, self.calls)
+        self.calls += 1
         dtype = self.world.model.dtype
         sets = heuristic_field_sets(
             self.world,
@@ -173,8 +181,9 @@ class CFPPlanner:
         ev = pool.evaluate(state)
         best = pool.select(ev)
         self._spawn(ev)
-        self._switch_fallback(ev, state)
-        self.cycle += 1
+        ee = np.asarray(forward_kinematics(self.world.model, state.q).ee_pos)
+        now = float(np.linalg.norm(ee - np.asarray(self.world.goal_pos)))
+        self.fallback = switch_fallback(self.fallback, ev, now, self.config)
         self.plan_ms.append((time.perf_counter() - t0) * 1e3)
         slot = pool.slots[best]
         assert slot is not None
@@ -220,26 +229,8 @@ class CFPPlanner:
                     )
                     pool.add(child)
 
-    def _switch_fallback(self, ev: Evaluation, state: RobotState) -> None:
-        ee = np.asarray(forward_kinematics(self.world.model, state.q).ee_pos)
-        now = float(np.linalg.norm(ee - np.asarray(self.world.goal_pos)))
-        safe = ev.active & (ev.min_clearance > 0)
-        reached = ev.goal_distance < self.config.goal_tolerance
-        feasible = safe & (reached | (ev.goal_distance < now - self.config.progress))
-        if not safe.any():
-            self.fallback = True
-        elif feasible.any():
-            self.fallback = False
-
     def summary(self) -> dict[str, Any]:
-        # the first cycle includes compiling the batch; the statistics are over the others
-        ms = np.asarray(self.plan_ms[1:]) if len(self.plan_ms) > 1 else np.zeros(1)
-        return {
-            "first_cycle_ms": self.plan_ms[0] if self.plan_ms else 0.0,
-            "cycles": self.cycle,
-            "agents_created": self.pool.created,
-            "agents_deleted": self.pool.deleted,
-            "best_switches": self.pool.switches,
-            "cycle_ms_median": float(np.median(ms)),
-            "cycle_ms_max": float(np.max(ms)),
-        }
+        return pool_summary(self.pool, self.plan_ms)
+
+    def close(self) -> None:
+        pass

@@ -31,6 +31,8 @@ class Planner(Protocol):
 
     def summary(self) -> dict[str, Any]: ...
 
+    def close(self) -> None: ...
+
 
 class FixedPlanner:
     """A reactive method: the same parameters for the whole run."""
@@ -49,3 +51,6 @@ class FixedPlanner:
 
     def summary(self) -> dict[str, Any]:
         return {}
+
+    def close(self) -> None:
+        pass

@@ -4,28 +4,47 @@ from __future__ import annotations
 
 from ..agents.pool import PoolConfig
 from ..agents.rollout import World
+from ..global_planning.ompl_plan import PLANNERS
+from ..world.scenarios import Scenario
 from .cfp import CFPPlanner
+from .icf import ICFPlanner
 from .planner import FixedPlanner, Planner
 from .reactive import REACTIVE_METHODS, reactive_params
 
 METHODS = {
     **REACTIVE_METHODS,
     "cfp": "circular fields with predictive agents over heuristic field vectors (Becker et al.)",
+    **{
+        f"icf-{p}": f"informed circular fields: agents from OMPL {p} plans (Algorithms 1, 2)"
+        for p in PLANNERS
+    },
 }
+GLOBAL_METHODS = {p: f"OMPL {p} alone, executed open loop (static scenes)" for p in PLANNERS}
 
 
 def make_planner(
     method: str,
     world: World,
-    q_start,
+    scenario: Scenario,
     *,
     seed: int = 0,
     pool: PoolConfig | None = None,
+    mode: str = "lockstep",
     overrides: dict[str, float] | None = None,
 ) -> Planner:
     """The planner of ``method`` for ``world`` (``overrides``: controller parameters)."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; expected one of {sorted(METHODS)}")
     if method in REACTIVE_METHODS:
-        return FixedPlanner(method, reactive_params(world, q_start, method, **(overrides or {})))
-    return CFPPlanner(world, config=pool, seed=seed, overrides=overrides)
+        params = reactive_params(world, scenario.q_start, method, **(overrides or {}))
+        return FixedPlanner(method, params)
+    if method == "cfp":
+        return CFPPlanner(world, config=pool, seed=seed, overrides=overrides)
+    return ICFPlanner(
+        world,
+        scenario,
+        method.removeprefix("icf-"),
+        config=pool,
+        blocking=mode == "lockstep",
+        overrides=overrides,
+    )

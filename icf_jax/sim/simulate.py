@@ -260,6 +260,14 @@ def simulate(
             params = reactive_params(world, scenario.q_start, method)
         planner = FixedPlanner(params.method, params)
     state = initial_state(model, scenario.q_start, fallback)
+    try:
+        return _simulate(scenario, planner, state, world, mode, fallback, progress)
+    finally:
+        planner.close()
+
+
+def _simulate(scenario, planner, state, world, mode, fallback, progress) -> RunResult:
+    model = world.model
     decision = planner.start(state)
     params = decision.params
     state = state.replace(fallback=jnp.asarray(float(decision.fallback or fallback), model.dtype))

@@ -1,0 +1,265 @@
+"""ICF: predictive agents whose field vectors come from a global joint-space plan.
+
+Every ``replan`` seconds of robot time the planner sends the OMPL worker a request — the current
+configuration, the scenario's goal configuration and a static snapshot of the obstacles — and
+when the joint path comes back, Algorithms 1 and 2 turn it into field-vector sets B_A1 and B_A2
+(``extract_field_vectors``; where a pair is degenerate, B_A2 falls back to B_A1 and B_A1 to the
+current best agent's B_best). New agents are then (P_best, B_best), (P_best, B_A1),
+(P_best, B_A2) and the same three sets with other parameter sets derived from P_best (nullspace
+manipulability, stronger and weaker circular field); they replace the worst agents of the pool.
+Between plans the pool works as in CFP (evaluation, hysteresis, deviation deletion, fallback),
+without heuristic agent creation.
+
+When results arrive: in lockstep mode (``blocking=True``) a plan requested at t is applied at
+t + ``replan`` (waiting for the worker if it is still busy, up to its deadline), so runs do not
+depend on how fast this machine plans. In real-time mode the planner polls and applies a plan as
+soon as it is there. In both modes the first plan (budget ``first_budget``) is awaited before
+the robot moves. A failed plan (no path, invalid start, worker crash or timeout) is counted and
+the agents carry on.
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..agents.batch import snapshot_world
+from ..agents.pool import (
+    Agent,
+    AgentPool,
+    PoolConfig,
+    pool_summary,
+    switch_fallback,
+)
+from ..agents.rollout import ControlParams, RobotState, World, make_params
+from ..fields.heuristics import goal_heuristic
+from ..global_planning.extraction import Extraction, extract_field_vectors
+from ..global_planning.ompl_plan import PlanRequest, PlanResponse, obstacles_at
+from ..global_planning.worker import PlannerWorker
+from ..robot.kinematics import forward_kinematics
+from ..world.cloud import cloud_at
+from ..world.scenarios import Scenario
+from .planner import Decision
+
+# parameter sets derived from P_best: (label, multiplicative factors, absolute values)
+DERIVED_PARAM_SETS: tuple[tuple[str, dict[str, float], dict[str, float]], ...] = (
+    ("manip", {}, {"k_ns": 2.0}),
+    ("strong", {"k_cf": 2.0, "k_rep": 1.5}, {}),
+    ("weak", {"k_cf": 0.5}, {}),
+)
+
+
+@functools.partial(jax.jit, static_argnames="num_obstacles")
+def _extract(world: World, t, path, radius, num_obstacles: int) -> Extraction:
+    snap = snapshot_world(world, t)
+    cloud = cloud_at(snap.template, snap.obstacles, jnp.zeros((), t.dtype))
+    return extract_field_vectors(world.model, cloud, path, num_obstacles, radius)
+
+
+@jax.jit
+def _goal_fields(world: World, q) -> jax.Array:
+    kin = forward_kinematics(world.model, q)
+    cloud = cloud_at(world.template, world.obstacles, jnp.zeros((), q.dtype))
+    points = jnp.concatenate([kin.ee_pos[None], kin.cp_pos])
+    goal_dir = world.goal_pos - kin.ee_pos
+    n = world.obstacles.capacity
+    return jax.vmap(lambda x: goal_heuristic(cloud, x, goal_dir, n))(points)
+
+
+class ICFPlanner:
+    """Informed circular fields with one OMPL planner (see the module docstring)."""
+
+    def __init__(
+        self,
+        world: World,
+        scenario: Scenario,
+        global_planner: str = "prm",
+        *,
+        config: PoolConfig | None = None,
+        replan: float = 1.0,
+        time_budget: float = 0.8,
+        first_budget: float = 5.0,
+        resolution: float = 0.01,
+        radius: float = 0.2,
+        num_states: int = 32,
+        derived: tuple[tuple[str, dict[str, float], dict[str, float]], ...] = (DERIVED_PARAM_SETS),
+        real_dt: float = 0.01,
+        blocking: bool = True,
+        overrides: dict[str, float] | None = None,
+    ):
+        if not replan > 0 or not time_budget > 0 or not radius > 0:
+            raise ValueError(
+                f"replan={replan}, time_budget={time_budget} and radius={radius} must be > 0"
+            )
+        self.name = f"icf-{global_planner}"
+        self.world, self.scenario = world, scenario
+        self.pool = AgentPool(world, config)
+        self.config = self.pool.config
+        self.period = self.config.period
+        self.global_planner = global_planner
+        self.replan, self.time_budget, self.resolution = replan, time_budget, resolution
+        self.first_budget = first_budget
+        self.radius, self.num_states = radius, num_states
+        self.derived = derived
+        self.real_dt = real_dt
+        self.blocking = blocking
+        self.base = make_params(
+            world.model,
+            world.obstacles.capacity,
+            "cf-fixed",
+            dt=self.config.agent_dt,
+            **(overrides or {}),
+        )
+        PlanRequest(  # validate the planner settings now, not in the worker
+            scenario.robot,
+            (),
+            (0.0,),
+            (0.0,),
+            global_planner,
+            time_budget,
+            resolution,
+            num_states,
+        )
+        self.worker: PlannerWorker | None = None
+        self.fallback = False
+        self.plan_ms: list[float] = []
+        self.requests = 0
+        self.plans: dict[str, int] = {}
+        self.planning_times: list[float] = []
+        self.requested_at = -np.inf
+        self.latest: Extraction | None = None  # for visualisation
+        self.latest_path: np.ndarray | None = None
+
+    # -- the global planner ---------------------------------------------------------------------
+    def _request(self, state: RobotState, budget: float | None = None) -> None:
+        assert self.worker is not None
+        t = float(state.t)
+        self.requests += 1
+        self.worker.submit(
+            PlanRequest(
+                self.scenario.robot,
+                obstacles_at(self.scenario.obstacles, t),
+                tuple(float(x) for x in np.asarray(state.q)),
+                tuple(float(x) for x in self.scenario.q_goal),
+                self.global_planner,
+                budget or self.time_budget,
+                self.resolution,
+                self.num_states,
+                request_id=self.requests,
+            )
+        )
+        self.requested_at = t
+
+    def _receive(self, response: PlanResponse | None) -> None:
+        if response is None:
+            return
+        self.plans[response.status] = self.plans.get(response.status, 0) + 1
+        if not response.solved or response.path is None:
+            return
+        self.planning_times.append(response.planning_time)
+        dtype = self.world.model.dtype
+        ex = _extract(
+            self.world,
+            jnp.asarray(self.requested_at, dtype),
+            jnp.asarray(response.path, dtype),
+            jnp.asarray(self.radius, dtype),
+            self.world.obstacles.capacity,
+        )
+        self.latest, self.latest_path = ex, response.path
+        best = self.pool.slots[self.pool.best] if self.pool.best is not None else None
+        p_best = best.params if best is not None else self.base
+        b_best = np.asarray(p_best.field)
+        b_a1 = np.where(np.asarray(ex.valid1)[..., None], np.asarray(ex.b1), b_best)
+        b_a2 = np.where(np.asarray(ex.valid2)[..., None], np.asarray(ex.b2), b_a1)
+        variants = [("best", p_best)] + [
+            (label, _derive(p_best, scale, absolute)) for label, scale, absolute in self.derived
+        ]
+        for label, params in variants:
+            for name, field in (("B_best", b_best), ("B_A1", b_a1), ("B_A2", b_a2)):
+                agent = Agent(
+                    params.replace(field=jnp.asarray(field, params.field.dtype)),
+                    f"plan{self.requests}:{label}:{name}",
+                    parent_cost=-np.inf,  # new global information replaces the worst agents
+                )
+                self.pool.add(agent)
+
+    def _plan_step(self, state: RobotState) -> None:
+        assert self.worker is not None
+        t = float(state.t)
+        due = t >= self.requested_at + self.replan - 1e-9
+        if self.blocking:
+            if not due:
+                return
+            if self.worker.busy:
+                self._receive(self.worker.wait())
+            self._request(state)
+        else:
+            self._receive(self.worker.poll())
+            if due and not self.worker.busy:
+                self._request(state)
+
+    # -- the planner interface ------------------------------------------------------------------
+    def start(self, state: RobotState) -> Decision:
+        if self.worker is None:
+            self.worker = PlannerWorker()
+        self.pool.clear()
+        goal_fields = np.asarray(_goal_fields(self.world, state.q))
+        self.pool.add(
+            Agent(self.base.replace(field=jnp.asarray(goal_fields, self.base.field.dtype)), "goal")
+        )
+        self._request(state, self.first_budget)
+        self._receive(self.worker.wait())  # the first plan is awaited in both modes
+        return self.update(state)
+
+    def update(self, state: RobotState) -> Decision:
+        t0 = time.perf_counter()
+        pool = self.pool
+        self._plan_step(state)
+        pool.prune(np.asarray(state.q), float(state.t))
+        ev = pool.evaluate(state)
+        best = pool.select(ev)
+        ee = np.asarray(forward_kinematics(self.world.model, state.q).ee_pos)
+        now = float(np.linalg.norm(ee - np.asarray(self.world.goal_pos)))
+        self.fallback = switch_fallback(self.fallback, ev, now, self.config)
+        self.plan_ms.append((time.perf_counter() - t0) * 1e3)
+        slot = pool.slots[best]
+        assert slot is not None
+        return Decision(
+            pool.best_params(self.real_dt),
+            self.fallback,
+            info={
+                "best": best,
+                "best_label": slot.label,
+                "best_cost": float(ev.cost[best]),
+                "active": int(ev.active.sum()),
+                "evaluation": ev,
+            },
+        )
+
+    def summary(self) -> dict[str, Any]:
+        out = pool_summary(self.pool, self.plan_ms)
+        times = np.asarray(self.planning_times) if self.planning_times else np.zeros(1)
+        out.update(
+            global_planner=self.global_planner,
+            plan_requests=self.requests,
+            plan_results=dict(self.plans),
+            planning_time_median_s=float(np.median(times)),
+            worker_restarts=self.worker.restarts if self.worker is not None else 0,
+        )
+        return out
+
+    def close(self) -> None:
+        if self.worker is not None:
+            self.worker.close()
+            self.worker = None
+
+
+def _derive(params: ControlParams, scale: dict[str, float], absolute: dict[str, float]):
+    values = {k: getattr(params, k) * v for k, v in scale.items()}
+    values.update({k: jnp.asarray(v, params.dt.dtype) for k, v in absolute.items()})
+    return params.replace(**values)
