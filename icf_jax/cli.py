@@ -136,25 +136,32 @@ def _run(args: argparse.Namespace) -> int:
 
     configure_low_latency()  # before any computation: per-command latency (icf_jax.runtime)
 
-    from .planners.registry import METHODS, make_planner
+    from .planners.registry import GLOBAL_METHODS, METHODS, make_planner
+    from .sim.open_loop import simulate_global
     from .sim.simulate import MODES, build_world, simulate
     from .world.scenarios import load_scenario
 
-    if args.method not in METHODS:
-        raise ValueError(f"unknown method {args.method!r}; expected one of {sorted(METHODS)}")
+    if args.method not in METHODS and args.method not in GLOBAL_METHODS:
+        known = sorted(METHODS) + sorted(GLOBAL_METHODS)
+        raise ValueError(f"unknown method {args.method!r}; expected one of {known}")
     if args.mode not in MODES:
         raise ValueError(f"unknown --mode {args.mode!r}; expected one of {MODES}")
     scenario = load_scenario(args.scenario)
     overrides = _parse_overrides(args.set)
     if args.goal is not None:
         scenario = _check_goal(scenario, args.goal)
-    world = build_world(scenario)
-    planner = make_planner(
-        args.method, world, scenario, seed=args.seed, mode=args.mode, overrides=overrides
-    )
-    result = simulate(
-        scenario, planner=planner, world=world, mode=args.mode, progress=not args.quiet
-    )
+    if args.method in GLOBAL_METHODS:
+        if overrides:
+            raise ValueError(f"--set does not apply to the global planner {args.method!r}")
+        result = simulate_global(scenario, args.method, time_budget=args.budget)
+    else:
+        world = build_world(scenario)
+        planner = make_planner(
+            args.method, world, scenario, seed=args.seed, mode=args.mode, overrides=overrides
+        )
+        result = simulate(
+            scenario, planner=planner, world=world, mode=args.mode, progress=not args.quiet
+        )
     out = Path(args.out) if args.out else Path("out") / f"{scenario.name}-{args.method}"
     path = result.save(out)
     rows = [
@@ -178,7 +185,13 @@ def _run(args: argparse.Namespace) -> int:
     ]
     if result.deadline_misses is not None:
         rows.append(("deadline misses", f"{result.deadline_misses} of {result.steps} steps"))
-    if result.planner:
+    if result.mode == "open-loop":
+        p = result.planner
+        rows += [
+            ("global plan", f"{p['plan_status']} in {p['planning_time_s']:.3f} s (*)"),
+            ("validity checks", f"{p['validity_checks']} ({p['checks_per_s']:,.0f}/s)"),
+        ]
+    elif result.planner:
         p = result.planner
         rows += [
             ("fallback steps", result.fallback_steps),
@@ -189,6 +202,15 @@ def _run(args: argparse.Namespace) -> int:
             ),
             ("agent cycle [ms]", f"median {p['cycle_ms_median']:.1f}, max {p['cycle_ms_max']:.1f}"),
         ]
+        if "plan_requests" in p:
+            results = ", ".join(f"{k} {v}" for k, v in sorted(p["plan_results"].items()))
+            rows.append(
+                (
+                    "global plans",
+                    f"{p['plan_requests']} requested ({results}), median planning "
+                    f"{p['planning_time_median_s']:.3f} s, {p['worker_restarts']} worker restarts",
+                )
+            )
     rows += [
         ("result", str(path)),
     ]
@@ -203,7 +225,15 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="simulate a planner on a scenario")
     run.add_argument("scenario", help="static1, static2, dynamic1, dynamic2 or complex")
-    run.add_argument("--method", default="cf", help="apf, cf, cf-fixed or cfp (default: cf)")
+    run.add_argument(
+        "--method",
+        default="cf",
+        help="apf, cf, cf-fixed, cfp, icf-prm, icf-rrtstar, icf-rrtconnect; or a global planner "
+        "alone (static scenes): prm, rrtstar, rrtconnect (default: cf)",
+    )
+    run.add_argument(
+        "--budget", type=float, default=5.0, help="planning time of a global planner alone [s]"
+    )
     run.add_argument(
         "--mode",
         default="lockstep",

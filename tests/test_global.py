@@ -183,3 +183,18 @@ def test_worker_survives_a_kill_and_abandons_late_plans():
         worker.submit(request("prm", 2.0, 4))
         again = worker.wait(timeout=60)
         assert again is not None and again.solved and again.request_id == 4
+
+
+def test_collision_pipeline_validity_agrees_with_the_clearance():
+    sc = ij.load_scenario("static2")
+    margin = 0.01
+    checker = SphereValidity(sc.robot, sc.obstacles, margin)
+    model = sc.robot.model()
+    rng = np.random.default_rng(1)
+    qs = rng.uniform(np.asarray(model.q_lower), np.asarray(model.q_upper), (300, 7))
+    clear = checker.clearance_batch(qs)
+    valid = np.array([checker.valid(q) for q in qs])
+    # away from the boundary: within margin, MuJoCo's sphere-box test is exact only to ~0.1 mm
+    decided = np.abs(clear - margin) > 1e-3
+    np.testing.assert_array_equal(valid[decided], (clear > margin)[decided])
+    assert 0 < valid.sum() < len(valid)  # both outcomes occur in the sample

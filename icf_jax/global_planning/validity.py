@@ -1,20 +1,28 @@
 """Validity of joint configurations: the robot's collision spheres against static primitives.
 
-MuJoCo's C kinematics places the sphere geoms (microseconds per configuration) and a NumPy
-signed-distance function of every sphere to every primitive (vectorised over spheres and
-obstacles, and over configurations in :meth:`SphereValidity.clearance_batch`) gives the
-clearance. Used by the OMPL worker, so it imports neither JAX nor OMPL.
+Two paths over the same geometry (the robot's sphere geoms, the primitives at fixed positions):
+
+- :meth:`SphereValidity.valid` — the planner's check: MuJoCo's C collision pipeline
+  (``mj_kinematics`` + ``mj_collision``, broad phase and sphere-primitive narrow phase) on a
+  model where only robot-sphere/obstacle pairs can collide and the obstacles carry the margin, so
+  a contact exists exactly when a sphere is within ``margin`` of an obstacle;
+- :meth:`SphereValidity.clearance` / :meth:`clearance_batch` — the clearance value: a NumPy
+  signed-distance function of every sphere to every primitive, vectorised over spheres,
+  obstacles and configurations (tested against the JAX SDF and the judge).
+
+Used by the OMPL worker, so it imports neither JAX nor OMPL.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 
 import mujoco
 import numpy as np
 
 from ..robot.model import RobotSource
-from ..world.primitives import Obstacle
+from ..world.primitives import Motion, Obstacle
 
 
 def primitive_distance(
@@ -52,17 +60,13 @@ class SphereValidity:
     def __init__(
         self, robot: RobotSource, obstacles: Sequence[Obstacle], margin: float = 0.0
     ) -> None:
-        self.mj = robot.mjmodel()
-        self.data = mujoco.MjData(self.mj)
+        from ..sim.judge import Judge
+
+        judge = Judge(robot, [dataclasses.replace(ob, motion=Motion()) for ob in obstacles])
+        self.mj, self.data = judge.mj, judge.data
         sphere = int(mujoco.mjtGeom.mjGEOM_SPHERE)
         self.spheres = np.array(
-            [
-                g
-                for g in range(self.mj.ngeom)
-                if int(self.mj.geom_type[g]) == sphere
-                and (self.mj.geom_contype[g] or self.mj.geom_conaffinity[g])
-                and int(self.mj.geom_bodyid[g]) != 0
-            ]
+            [g for g in judge._robot_geoms if int(self.mj.geom_type[g]) == sphere], dtype=int
         )
         self.radius = self.mj.geom_size[self.spheres, 0].copy()
         self.margin = float(margin)
@@ -74,6 +78,16 @@ class SphereValidity:
         self.pos = np.array([ob.pos for ob in obstacles], dtype=float).reshape(-1, 3)
         self.rot = np.array([ob.rot for ob in obstacles], dtype=float).reshape(-1, 3, 3)
         self.checks = 0
+        # collision filter: robot spheres (contype 1) against obstacles (conaffinity 1) only
+        m = self.mj
+        m.geom_contype[:] = 0
+        m.geom_conaffinity[:] = 0
+        m.geom_contype[self.spheres] = 1
+        obstacle_geoms = judge._obstacle_geoms
+        m.geom_conaffinity[obstacle_geoms] = 1
+        m.geom_margin[obstacle_geoms] = self.margin
+        m.geom_margin[self.spheres] = 0.0
+        self._nq = m.nq
 
     def sphere_centres(self, q: np.ndarray) -> np.ndarray:
         self.data.qpos[: len(q)] = q
@@ -101,4 +115,9 @@ class SphereValidity:
         return np.min((d.reshape(k, s, -1) - self.radius[None, :, None]).reshape(k, -1), axis=1)
 
     def valid(self, q: np.ndarray) -> bool:
-        return self.clearance(q) > self.margin
+        """True if every sphere is more than ``margin`` from every obstacle."""
+        self.checks += 1
+        self.data.qpos[: self._nq] = q
+        mujoco.mj_kinematics(self.mj, self.data)
+        mujoco.mj_collision(self.mj, self.data)
+        return int(self.data.ncon) == 0

@@ -167,8 +167,9 @@ class _Loop:
         self.stall_steps = int(round(STALL_WINDOW / dt))
         self.fallback_steps = 0
 
-    def record(self, k: int, new_state: RobotState, cmd, rot, fallback: bool) -> bool:
-        """Check and record one step; True when the run ends."""
+    def record(self, k: int, new_state: Any, cmd: Any, rot: Any, fallback: bool) -> bool:
+        """Check and record one step (``new_state.q``/``.t``: the state reached, ``cmd.ee_pos``:
+        the end effector the command saw); True when the run ends."""
         q_new = np.asarray(new_state.q, dtype=np.float64)
         ee = np.asarray(cmd.ee_pos, dtype=np.float64)  # pose at the state this command saw
         self.ees.append(ee)

@@ -1,0 +1,106 @@
+"""A global planner alone: plan once with OMPL, then execute the joint path open loop.
+
+For static scenes only (the plan never sees an obstacle move). The joint path is timed with the
+same end-effector speed limit as the reactive controllers (``v_max``) and the joint velocity
+limits: each segment takes max(|dx_ee| / v_max, max_i |dq_i| / dq_max_i). The kinematic
+simulation then follows it exactly, sampled at the control period, and the MuJoCo judge checks
+every step as in :func:`simulate`. The planning time is the method's iteration time (the paper
+marks it with *), reported in ``planner``.
+"""
+
+from __future__ import annotations
+
+import types
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..agents.rollout import DEFAULTS
+from ..global_planning.ompl_plan import PLANNERS, PlanRequest, plan
+from ..robot.kinematics import forward_kinematics
+from ..robot.so3 import rotation_error
+from ..world.scenarios import Scenario
+from .simulate import RunResult, _Loop, build_world
+
+
+def time_path(
+    path: np.ndarray, ee: np.ndarray, dq_max: np.ndarray, v_max: float, dt: float
+) -> np.ndarray:
+    """Joint positions at every control period along ``path`` (k, n) with end-effector
+    positions ``ee`` (k, 3); ends exactly at the last state."""
+    seg_t = np.maximum(
+        np.linalg.norm(np.diff(ee, axis=0), axis=1) / v_max,
+        np.max(np.abs(np.diff(path, axis=0)) / dq_max, axis=1),
+    )
+    times = np.concatenate([[0.0], np.cumsum(seg_t)])
+    samples = np.arange(0.0, times[-1], dt)
+    out = np.stack([np.interp(samples, times, path[:, i]) for i in range(path.shape[1])], 1)
+    return np.concatenate([out, path[-1:]])
+
+
+def simulate_global(
+    scenario: Scenario,
+    planner: str = "rrtconnect",
+    *,
+    time_budget: float = 5.0,
+    resolution: float = 0.01,
+    num_states: int = 64,
+    spacing: float = 0.03,
+) -> RunResult:
+    """Plan ``scenario`` with one OMPL planner and execute the path; see the module docstring."""
+    if planner not in PLANNERS:
+        raise ValueError(f"unknown global planner {planner!r}; expected one of {PLANNERS}")
+    moving = [ob.name or ob.shape for ob in scenario.obstacles if ob.motion.kind != "static"]
+    if moving:
+        raise ValueError(
+            f"global planners alone run open loop on static scenes; '{scenario.name}' has "
+            f"moving obstacles {moving}"
+        )
+    world = build_world(scenario, spacing)
+    model = world.model
+    dt = DEFAULTS["dt"]
+    response = plan(
+        PlanRequest(
+            scenario.robot,
+            tuple(scenario.obstacles),
+            tuple(float(x) for x in scenario.q_start),
+            tuple(float(x) for x in scenario.q_goal),
+            planner,
+            time_budget,
+            resolution,
+            num_states,
+        )
+    )
+    info = {
+        "global_planner": planner,
+        "plan_status": response.status,
+        "planning_time_s": response.planning_time,
+        "validity_checks": response.checks,
+        "checks_per_s": response.checks_per_s,
+    }
+    loop = _Loop(scenario, world, dt)
+    if response.path is None:
+        loop.reason = f"no global plan ({response.status})"
+        result = loop.result(planner, "open-loop", info, None)
+        result.iteration_ms_median = result.iteration_ms_p99 = response.planning_time * 1e3
+        return result
+
+    fk = jax.jit(jax.vmap(lambda q: forward_kinematics(model, q)))
+    ee = np.asarray(fk(jnp.asarray(response.path, model.dtype)).ee_pos, dtype=np.float64)
+    qs = time_path(response.path, ee, np.asarray(model.dq_max), DEFAULTS["v_max"], dt)
+    kin = fk(jnp.asarray(qs, model.dtype))
+    rot = np.asarray(
+        jax.vmap(lambda r: jnp.linalg.norm(rotation_error(world.goal_rot, r)))(kin.ee_rot)
+    )
+    ee_steps = np.asarray(kin.ee_pos, dtype=np.float64)
+    for k in range(1, len(qs)):
+        state = types.SimpleNamespace(q=qs[k], t=k * dt)
+        # the pose of the state reached, so the last step can end the run with success
+        cmd = types.SimpleNamespace(ee_pos=ee_steps[k])
+        loop.iters.append(0.0)  # no per-step computation: the plan is the iteration
+        if loop.record(k, state, cmd, rot[k], False):
+            break
+    result = loop.result(planner, "open-loop", info, None)
+    result.iteration_ms_median = result.iteration_ms_p99 = response.planning_time * 1e3
+    return result
