@@ -20,8 +20,12 @@ from multiprocessing.connection import Connection
 from .ompl_plan import PlanRequest, PlanResponse
 
 
-def _serve(inbox: Connection, outbox: Connection) -> None:
+def _serve(inbox: Connection, outbox: Connection, seed: int) -> None:
+    from ompl import util as ou
+
     from .ompl_plan import plan
+
+    ou.RNG.setSeed(seed)  # OMPL's sampling; multi-threaded PRM stays timing-dependent
 
     while True:
         try:
@@ -43,8 +47,9 @@ def _serve(inbox: Connection, outbox: Connection) -> None:
 class PlannerWorker:
     """A restartable OMPL worker process (see the module docstring)."""
 
-    def __init__(self, grace: float = 2.0):
+    def __init__(self, grace: float = 2.0, seed: int = 0):
         self.grace = grace
+        self.seed = seed
         self.process: subprocess.Popen | None = None
         self.conn: Connection | None = None  # responses
         self.outbox: Connection | None = None  # requests
@@ -61,7 +66,7 @@ class PlannerWorker:
         req_r, req_w = os.pipe()
         res_r, res_w = os.pipe()
         self.process = subprocess.Popen(
-            [sys.executable, "-m", __name__, str(req_r), str(res_w)],
+            [sys.executable, "-m", __name__, str(req_r), str(res_w), str(self.seed)],
             pass_fds=(req_r, res_w),
             stdin=subprocess.DEVNULL,
         )
@@ -88,6 +93,7 @@ class PlannerWorker:
         self._stop()
         self.pending = None
         self.restarts += 1
+        self.seed += 1  # a restarted worker does not replay the sampling that failed
         self._start()
 
     @property
@@ -175,5 +181,7 @@ class PlannerWorker:
 
 if __name__ == "__main__":
     _serve(
-        Connection(int(sys.argv[1]), writable=False), Connection(int(sys.argv[2]), readable=False)
+        Connection(int(sys.argv[1]), writable=False),
+        Connection(int(sys.argv[2]), readable=False),
+        int(sys.argv[3]),
     )

@@ -90,6 +90,7 @@ class ICFPlanner:
         derived: tuple[tuple[str, dict[str, float], dict[str, float]], ...] = (DERIVED_PARAM_SETS),
         real_dt: float = 0.01,
         blocking: bool = True,
+        seed: int = 0,
         overrides: dict[str, float] | None = None,
     ):
         if not replan > 0 or not time_budget > 0 or not radius > 0:
@@ -108,6 +109,7 @@ class ICFPlanner:
         self.derived = derived
         self.real_dt = real_dt
         self.blocking = blocking
+        self.seed = seed
         self.base = make_params(
             world.model,
             world.obstacles.capacity,
@@ -206,7 +208,7 @@ class ICFPlanner:
     # -- the planner interface ------------------------------------------------------------------
     def start(self, state: RobotState) -> Decision:
         if self.worker is None:
-            self.worker = PlannerWorker()
+            self.worker = PlannerWorker(seed=self.seed)
         self.pool.clear()
         goal_fields = np.asarray(_goal_fields(self.world, state.q))
         self.pool.add(

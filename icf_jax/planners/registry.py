@@ -5,6 +5,7 @@ from __future__ import annotations
 from ..agents.pool import PoolConfig
 from ..agents.rollout import World
 from ..global_planning.ompl_plan import PLANNERS
+from ..sim.simulate import build_world
 from ..world.scenarios import Scenario
 from .cfp import CFPPlanner
 from .icf import ICFPlanner
@@ -30,21 +31,31 @@ def make_planner(
     seed: int = 0,
     pool: PoolConfig | None = None,
     mode: str = "lockstep",
+    agent_spacing: float = 0.05,
     overrides: dict[str, float] | None = None,
 ) -> Planner:
-    """The planner of ``method`` for ``world`` (``overrides``: controller parameters)."""
+    """The planner of ``method`` for ``world`` (``overrides``: controller parameters).
+
+    Agents predict with a coarser cloud (``agent_spacing`` [m] between surface points; the real
+    robot's controller keeps the world's cloud): a prediction is approximate anyway, and the
+    agents' cost grows with the number of points.
+    """
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; expected one of {sorted(METHODS)}")
     if method in REACTIVE_METHODS:
         params = reactive_params(world, scenario.q_start, method, **(overrides or {}))
         return FixedPlanner(method, params)
+    agents = build_world(scenario, agent_spacing).replace(
+        goal_pos=world.goal_pos, goal_rot=world.goal_rot
+    )
     if method == "cfp":
-        return CFPPlanner(world, config=pool, seed=seed, overrides=overrides)
+        return CFPPlanner(agents, config=pool, seed=seed, overrides=overrides)
     return ICFPlanner(
-        world,
+        agents,
         scenario,
         method.removeprefix("icf-"),
         config=pool,
         blocking=mode == "lockstep",
+        seed=seed,
         overrides=overrides,
     )
