@@ -5,6 +5,7 @@
     qdd_cp  = sum_i J_cp,i^T f_cp,i           (body control points)
     qdd_jla = k_jla (max(0, q_lo + m - q) - max(0, q - q_hi + m))   (spring off the joint limits)
     qdd_ns  = k_ns (I - J_ee^# J_ee) grad_q det(J_ee J_ee^T)   (optional, agents' parameter sets)
+    qdd_pos = k_posture (I - J_ee^# J_ee) (q_posture - q)       (optional: a posture to keep)
     qd_cmd  = qd_d + (qdd_ee + qdd_cp + qdd_jla + qdd_ns) dT
 
 J^# is the damped pseudo-inverse J^T (J J^T + lambda^2 I)^-1 with lambda^2 = lambda_0^2
@@ -83,6 +84,19 @@ def nullspace_manipulability(
     grad = jax.grad(manip_sq)(q)
     null = jnp.eye(q.shape[0], dtype=q.dtype) - damped_pinv(jac_ee, lambda_0, m_0) @ jac_ee
     return null @ grad
+
+
+def nullspace_posture(
+    q: Float[Array, " n"],
+    q_posture: Float[Array, " n"],
+    jac_ee: Float[Array, "6 n"],
+    lambda_0: Float[Array, ""],
+    m_0: Float[Array, ""],
+) -> Float[Array, " n"]:
+    """Unit-gain nullspace acceleration toward the joint posture ``q_posture`` (e.g. the end of a
+    global plan), which resolves the arm's redundancy without moving the end effector."""
+    null = jnp.eye(q.shape[0], dtype=q.dtype) - damped_pinv(jac_ee, lambda_0, m_0) @ jac_ee
+    return null @ (q_posture - q)
 
 
 def joint_command(

@@ -30,6 +30,7 @@ from ..control import (
     joint_limit_acceleration,
     limit_command,
     nullspace_manipulability,
+    nullspace_posture,
 )
 from ..fields.circular import cp_forces, cp_forces_rigid, safe_norm
 from ..fields.goal import k_vlc, priority_weight, rotational_vlc_force, vlc_force
@@ -68,6 +69,8 @@ class ControlParams(PyTree):
     lambda_0: Float[Array, ""]  # pseudo-inverse damping at a singularity
     m_0: Float[Array, ""]  # manipulability below which damping starts
     k_ns: Float[Array, ""]  # nullspace gain toward higher manipulability (0: off) [1/s^2]
+    k_posture: Float[Array, ""]  # nullspace gain toward q_posture (0: off) [1/s^2]
+    q_posture: Float[Array, " n"]  # e.g. the global plan's last configuration [rad]
     field: Float[Array, "num_cps_total num_obstacles 3"]  # field vectors b (cp 0: end effector)
     method: str = static(default="cf")
 
@@ -95,6 +98,7 @@ DEFAULTS = dict(
     lambda_0=0.1,
     m_0=0.01,
     k_ns=0.0,
+    k_posture=0.0,
 )
 
 
@@ -115,7 +119,8 @@ def make_params(
         raise ValueError("dt, v_max, k_v and k_v_rot must be > 0")
     field = jnp.zeros((1 + model.num_cps, max(num_obstacles, 1), 3), model.dtype).at[..., 2].set(1)
     scalars = {k: jnp.asarray(v, dtype=model.dtype) for k, v in values.items()}
-    return ControlParams(field=field, method=method, **scalars)
+    posture = jnp.zeros(model.num_joints, model.dtype)
+    return ControlParams(field=field, q_posture=posture, method=method, **scalars)
 
 
 class RobotState(PyTree):
@@ -224,6 +229,11 @@ def control_command(
     qdd_jla = qdd_jla + jax.lax.cond(
         p.k_ns > 0,
         lambda: p.k_ns * nullspace_manipulability(model, q, jac.ee, p.lambda_0, p.m_0),
+        lambda: jnp.zeros_like(q),
+    )
+    qdd_jla = qdd_jla + jax.lax.cond(
+        p.k_posture > 0,
+        lambda: p.k_posture * nullspace_posture(q, p.q_posture, jac.ee, p.lambda_0, p.m_0),
         lambda: jnp.zeros_like(q),
     )
     qd = joint_command(q, jac.ee, jac.cp, twist, f_ee, f_cp, qdd_jla, p.dt, p.lambda_0, p.m_0)

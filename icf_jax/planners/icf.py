@@ -5,8 +5,13 @@ configuration, the scenario's goal configuration and a static snapshot of the ob
 when the joint path comes back, Algorithms 1 and 2 turn it into field-vector sets B_A1 and B_A2
 (``extract_field_vectors``; where a pair is degenerate, B_A2 falls back to B_A1 and B_A1 to the
 current best agent's B_best). New agents are then (P_best, B_best), (P_best, B_A1),
-(P_best, B_A2) and the same three sets with other parameter sets derived from P_best (nullspace
-manipulability, stronger and weaker circular field); they replace the worst agents of the pool.
+(P_best, B_A2) and the same three sets with other parameter sets made from the base parameters:
+a stronger nullspace pull toward the plan, the nullspace manipulability force, and a weaker
+circular field. Every agent of a plan also carries the plan's last configuration (``q_posture``)
+with a nullspace pull toward it of at least ``posture_gain``: beyond the paper, which passes the
+plan on only as field vectors, this resolves the arm's redundancy as the plan does — without it
+the arm reached the goal position in static2 on an IK branch where the goal orientation needs a
+joint beyond its limit, and stalled there. They replace the worst agents of the pool.
 Between plans the pool works as in CFP (evaluation, hysteresis, deviation deletion, fallback),
 without heuristic agent creation.
 
@@ -47,9 +52,10 @@ from ..world.scenarios import Scenario
 from .planner import Decision
 
 # parameter sets derived from P_best: (label, multiplicative factors, absolute values)
+# (from the base parameters; every plan also sets q_posture and at least posture_gain)
 DERIVED_PARAM_SETS: tuple[tuple[str, dict[str, float], dict[str, float]], ...] = (
+    ("posture", {}, {"k_posture": 16.0}),
     ("manip", {}, {"k_ns": 2.0}),
-    ("strong", {"k_cf": 2.0, "k_rep": 1.5}, {}),
     ("weak", {"k_cf": 0.5}, {}),
 )
 
@@ -91,6 +97,7 @@ class ICFPlanner:
         real_dt: float = 0.01,
         blocking: bool = True,
         seed: int = 0,
+        posture_gain: float = 8.0,
         overrides: dict[str, float] | None = None,
     ):
         if not replan > 0 or not time_budget > 0 or not radius > 0:
@@ -110,6 +117,7 @@ class ICFPlanner:
         self.real_dt = real_dt
         self.blocking = blocking
         self.seed = seed
+        self.posture_gain = posture_gain
         self.base = make_params(
             world.model,
             world.obstacles.capacity,
@@ -175,11 +183,16 @@ class ICFPlanner:
         self.latest, self.latest_path = ex, response.path
         best = self.pool.slots[self.pool.best] if self.pool.best is not None else None
         p_best = best.params if best is not None else self.base
+        end = jnp.asarray(response.path[-1], p_best.q_posture.dtype)
+        p_best = p_best.replace(
+            q_posture=end, k_posture=jnp.maximum(p_best.k_posture, self.posture_gain)
+        )
+        base = self.base.replace(q_posture=end, k_posture=p_best.k_posture)
         b_best = np.asarray(p_best.field)
         b_a1 = np.where(np.asarray(ex.valid1)[..., None], np.asarray(ex.b1), b_best)
         b_a2 = np.where(np.asarray(ex.valid2)[..., None], np.asarray(ex.b2), b_a1)
         variants = [("best", p_best)] + [
-            (label, _derive(p_best, scale, absolute)) for label, scale, absolute in self.derived
+            (label, _derive(base, scale, absolute)) for label, scale, absolute in self.derived
         ]
         for label, params in variants:
             for name, field in (("B_best", b_best), ("B_A1", b_a1), ("B_A2", b_a2)):
