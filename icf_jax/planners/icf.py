@@ -142,6 +142,7 @@ class ICFPlanner:
         self.plans: dict[str, int] = {}
         self.planning_times: list[float] = []
         self.requested_at = -np.inf
+        self.default_field = self.base.field
         self.latest: Extraction | None = None  # for visualisation
         self.latest_path: np.ndarray | None = None
 
@@ -182,7 +183,7 @@ class ICFPlanner:
         )
         self.latest, self.latest_path = ex, response.path
         best = self.pool.slots[self.pool.best] if self.pool.best is not None else None
-        p_best = best.params if best is not None else self.base
+        p_best = best.params if best is not None else self.base.replace(field=self.default_field)
         end = jnp.asarray(response.path[-1], p_best.q_posture.dtype)
         p_best = p_best.replace(
             q_posture=end, k_posture=jnp.maximum(p_best.k_posture, self.posture_gain)
@@ -223,12 +224,12 @@ class ICFPlanner:
         if self.worker is None:
             self.worker = PlannerWorker(seed=self.seed)
         self.pool.clear()
-        goal_fields = np.asarray(_goal_fields(self.world, state.q))
-        self.pool.add(
-            Agent(self.base.replace(field=jnp.asarray(goal_fields, self.base.field.dtype)), "goal")
-        )
+        # B_best before any agent exists: the goal heuristic at the start pose
+        self.default_field = _goal_fields(self.world, state.q).astype(self.base.field.dtype)
         self._request(state, self.first_budget)
         self._receive(self.worker.wait())  # the first plan is awaited in both modes
+        if not self.pool.active.any():  # no plan: one goal-heuristic agent until one comes
+            self.pool.add(Agent(self.base.replace(field=self.default_field), "goal"))
         return self.update(state)
 
     def update(self, state: RobotState) -> Decision:

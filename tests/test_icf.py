@@ -1,0 +1,89 @@
+"""ICF: agents from a real OMPL plan through Algorithms 1 and 2, and the global planners alone."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import icf_jax as ij
+from icf_jax.agents.pool import PoolConfig
+from icf_jax.agents.rollout import initial_state
+from icf_jax.planners.icf import ICFPlanner
+from icf_jax.planners.registry import make_planner
+from icf_jax.sim.open_loop import simulate_global, time_path
+from icf_jax.sim.simulate import build_world, simulate
+
+
+@pytest.fixture(scope="module")
+def static1():
+    sc = ij.load_scenario("static1")
+    return sc, build_world(sc)
+
+
+def test_plan_agents_carry_the_extracted_field_vectors(static1):
+    sc, world = static1
+    planner = ICFPlanner(world, sc, "rrtconnect", config=PoolConfig(capacity=12, horizon=16))
+    try:
+        planner.start(initial_state(world.model, sc.q_start))
+        ex, path = planner.latest, planner.latest_path
+        assert ex is not None and path is not None and planner.plans == {"solved": 1}
+        agents = {a.label: a for a in planner.pool.slots if a is not None}
+        assert len(agents) == 12  # 4 parameter sets x 3 field sets
+        goal = planner.default_field  # B_best before any agent: the goal heuristic
+        b_a1 = np.where(np.asarray(ex.valid1)[..., None], np.asarray(ex.b1), np.asarray(goal))
+        b_a2 = np.where(np.asarray(ex.valid2)[..., None], np.asarray(ex.b2), b_a1)
+        np.testing.assert_allclose(agents["plan1:best:B_A1"].params.field, b_a1, atol=1e-6)
+        np.testing.assert_allclose(agents["plan1:best:B_A2"].params.field, b_a2, atol=1e-6)
+        np.testing.assert_allclose(agents["plan1:best:B_best"].params.field, goal, atol=1e-6)
+        for label in ("posture", "manip", "weak"):
+            for b in ("B_best", "B_A1", "B_A2"):
+                agent = agents[f"plan1:{label}:{b}"].params
+                np.testing.assert_allclose(agent.q_posture, path[-1], atol=1e-6)
+                assert float(agent.k_posture) >= planner.posture_gain
+        assert float(agents["plan1:manip:B_A1"].params.k_ns) == 2.0
+        assert float(agents["plan1:weak:B_A1"].params.k_cf) == 0.5 * float(planner.base.k_cf)
+        # field vectors are unit length wherever an algorithm gave one
+        norms = np.linalg.norm(np.asarray(ex.b1)[np.asarray(ex.valid1)], axis=-1)
+        np.testing.assert_allclose(norms, 1.0, atol=1e-5)
+    finally:
+        planner.close()
+
+
+def test_icf_reaches_the_goal_in_static1(static1):
+    sc, world = static1
+    res = simulate(sc, planner=make_planner("icf-rrtconnect", world, sc), world=world)
+    assert res.success, res.summary()
+    assert res.planner["plan_results"].get("solved", 0) >= 1
+    assert res.planner["plan_requests"] >= 2  # re-planning every second of robot time
+
+
+def test_global_planners_alone(static1):
+    sc, _ = static1
+    res = simulate_global(sc, "rrtconnect", time_budget=2.0)
+    assert res.success and res.mode == "open-loop", res.summary()
+    assert res.planner["plan_status"] == "solved" and res.planner["checks_per_s"] > 0
+    assert res.iteration_ms_median == pytest.approx(res.planner["planning_time_s"] * 1e3)
+    # the open-loop execution respects the end-effector speed limit of the controllers
+    speed = np.linalg.norm(np.diff(res.ee_pos, axis=0), axis=1) / 0.01
+    assert speed.max() <= 0.3 * 1.05
+    moving = ij.load_scenario("dynamic1")
+    with pytest.raises(ValueError, match="static scenes"):
+        simulate_global(moving, "prm")
+
+
+def test_time_path_obeys_both_limits():
+    path = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 0.5]])
+    ee = np.array([[0.0, 0, 0], [0.1, 0, 0], [0.1, 0.3, 0]])
+    qs = time_path(path, ee, np.array([2.0, 2.0]), v_max=0.3, dt=0.01)
+    assert np.allclose(qs[0], path[0]) and np.allclose(qs[-1], path[-1])
+    # segment 1 is joint-limited (1 rad at 2 rad/s = 0.5 s), segment 2 speed-limited (1 s)
+    assert len(qs) == pytest.approx(150, abs=2)
+    assert np.max(np.abs(np.diff(qs, axis=0))) / 0.01 <= 2.0 + 1e-9
+
+
+def test_bad_icf_settings_are_rejected(static1):
+    sc, world = static1
+    with pytest.raises(ValueError, match="replan=0"):
+        ICFPlanner(world, sc, "prm", replan=0)
+    with pytest.raises(ValueError, match="unknown global planner 'astar'"):
+        ICFPlanner(world, sc, "astar")
