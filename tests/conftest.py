@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import os
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import jax
@@ -57,3 +60,10 @@ def urdf_mj() -> mujoco.MjModel:
     if not PANDA_URDF.exists():
         pytest.skip(f"shared data not found at {PANDA_URDF}")
     return ij.load_mjmodel(PANDA_URDF, sites=URDF_SITES)
+
+
+def run_icf(*args: str, timeout: float = 600) -> subprocess.CompletedProcess[str]:
+    """Run the installed ``icf`` command (or ``python -m icf_jax.cli``) as a user would."""
+    exe = shutil.which("icf")
+    cmd = [exe, *args] if exe else [sys.executable, "-m", "icf_jax.cli", *args]
+    return subprocess.run(cmd, capture_output=True, text=True, check=False, timeout=timeout)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import run_icf
 
 import icf_jax as ij
 from icf_jax.agents.pool import PoolConfig
@@ -87,3 +88,17 @@ def test_bad_icf_settings_are_rejected(static1):
         ICFPlanner(world, sc, "prm", replan=0)
     with pytest.raises(ValueError, match="unknown global planner 'astar'"):
         ICFPlanner(world, sc, "astar")
+
+
+def test_icf_run_with_a_global_planner_alone(tmp_path):
+    import json
+
+    out = tmp_path / "rrtc"
+    result = run_icf(
+        "run", "static1", "--method", "rrtconnect", "--budget", "2", "--out", str(out), "--quiet"
+    )
+    assert result.returncode == 0, result.stderr
+    assert "global plan" in result.stdout and "(*)" in result.stdout
+    summary = json.loads((out / "result.json").read_text())
+    assert summary["success"] is True and summary["mode"] == "open-loop"
+    assert summary["planner"]["plan_status"] == "solved"

@@ -3,15 +3,12 @@
 from __future__ import annotations
 
 import json
-import shutil
-import subprocess
-import sys
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import assert_close
+from conftest import assert_close, run_icf
 
 import icf_jax as ij
 from icf_jax.agents.rollout import control_command, make_params
@@ -122,15 +119,9 @@ def test_controller_rejects_bad_input_and_never_returns_nan():
         make_params(world.model, 1, "cf", k_cf=-1.0)
 
 
-def _icf(*args):
-    exe = shutil.which("icf")
-    cmd = [exe, *args] if exe else [sys.executable, "-m", "icf_jax.cli", *args]
-    return subprocess.run(cmd, capture_output=True, text=True, check=False, timeout=600)
-
-
 def test_icf_run_writes_result_and_reports(tmp_path):
     out = tmp_path / "run"
-    result = _icf("run", "static1", "--method", "apf", "--out", str(out), "--quiet")
+    result = run_icf("run", "static1", "--method", "apf", "--out", str(out), "--quiet")
     assert result.returncode == 0, result.stderr
     data = json.loads((out / "result.json").read_text())
     assert data["success"] is True and data["method"] == "apf"
@@ -144,12 +135,14 @@ def test_icf_run_writes_result_and_reports(tmp_path):
     [
         (("run", "static9"), "unknown scenario 'static9'"),
         (("run", "static1", "--method", "rrt"), "unknown method 'rrt'"),
+        (("run", "static1", "--mode", "fast"), "unknown --mode 'fast'"),
+        (("run", "dynamic1", "--method", "prm"), "global planners alone run open loop"),
         (("run", "static1", "--goal", "2", "0", "0.5"), "outside the workspace"),
         (("run", "static1", "--set", "k_cf=abc"), "is not a number"),
         (("run", "static1", "--set", "dt=-1"), "must be finite and >= 0"),
     ],
 )
 def test_icf_run_bad_input(args, message):
-    result = _icf(*args, "--quiet")
+    result = run_icf(*args, "--quiet")
     assert result.returncode == 2, result.stdout + result.stderr
     assert message in result.stderr
