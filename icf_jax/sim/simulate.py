@@ -294,18 +294,61 @@ def _apply(state: RobotState, decision: Decision) -> tuple[ControlParams, RobotS
     return decision.params, state.replace(fallback=fb)
 
 
-def _lockstep(loop: _Loop, planner: Planner, params, state, world, n_steps, bar) -> None:
-    every = int(round(planner.period / loop.dt)) if np.isfinite(planner.period) else 0
-    for k in range(n_steps):
-        if every and k and k % every == 0:
-            params, state = _apply(state, planner.update(state))
+class LockstepRun:
+    """A lockstep run advanced one control period at a time (``simulate`` and the viewer).
+
+    ``step()`` applies the planner's decision when one is due, runs the jitted step, asks the
+    judge, and returns True once the run has ended; ``result()`` gives the ``RunResult``. The
+    latest command and decision are kept for display.
+    """
+
+    def __init__(self, loop: _Loop, planner: Planner, decision: Decision, state, world, n_steps):
+        self.loop, self.planner, self.world, self.n_steps = loop, planner, world, n_steps
+        self.params, self.state = decision.params, state
+        self.decision = decision
+        self.every = int(round(planner.period / loop.dt)) if np.isfinite(planner.period) else 0
+        self.k = 0
+        self.done = False
+        self.cmd = None
+
+    def step(self) -> bool:
+        if self.done:
+            return True
+        k = self.k
+        if self.every and k and k % self.every == 0:
+            self.decision = self.planner.update(self.state)
+            self.params, self.state = _apply(self.state, self.decision)
         t0 = time.perf_counter()
-        new_state, cmd, rot = jax.block_until_ready(_jit_step(params, state, world))
-        loop.iters.append(time.perf_counter() - t0)
-        if loop.record(k, new_state, cmd, rot, bool(state.fallback > 0.5)):
-            break
-        state = new_state
-        if bar is not None and k % 50 == 0:
+        new_state, cmd, rot = jax.block_until_ready(_jit_step(self.params, self.state, self.world))
+        self.loop.iters.append(time.perf_counter() - t0)
+        self.cmd = cmd
+        self.done = self.loop.record(k, new_state, cmd, rot, bool(self.state.fallback > 0.5))
+        if not self.done:
+            self.state = new_state
+        self.k += 1
+        self.done = self.done or self.k >= self.n_steps
+        return self.done
+
+
+def start_lockstep(
+    scenario: Scenario, planner: Planner, world: World, fallback: bool = False
+) -> LockstepRun:
+    """Start ``planner`` on ``scenario`` and return the run, ready to ``step()``."""
+    model = world.model
+    state = initial_state(model, scenario.q_start, fallback)
+    decision = planner.start(state)
+    state = state.replace(fallback=jnp.asarray(float(decision.fallback or fallback), model.dtype))
+    dt = float(decision.params.dt)
+    jax.block_until_ready(_jit_step(decision.params, state, world))  # compile before timing
+    loop = _Loop(scenario, world, dt)
+    return LockstepRun(loop, planner, decision, state, world, int(round(scenario.time_limit / dt)))
+
+
+def _lockstep(loop: _Loop, planner: Planner, params, state, world, n_steps, bar) -> None:
+    decision = Decision(params, bool(state.fallback > 0.5))
+    run = LockstepRun(loop, planner, decision, state, world, n_steps)
+    while not run.step():
+        if bar is not None and run.k % 50 == 0:
             bar.update(50)
             bar.set_postfix(err=f"{loop.err_pos:.3f}", clear=f"{loop.cls[-1]:.3f}")
 
