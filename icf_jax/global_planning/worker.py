@@ -25,7 +25,7 @@ def _serve(inbox: Connection, outbox: Connection, seed: int) -> None:
 
     from .ompl_plan import plan
 
-    ou.RNG.setSeed(seed)  # OMPL's sampling; multi-threaded PRM stays timing-dependent
+    ou.RNG.setSeed(seed + 1)  # OMPL's sampling (its seed must be > 0); PRM stays timing-dependent
 
     while True:
         try:

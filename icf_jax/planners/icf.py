@@ -106,7 +106,7 @@ class ICFPlanner:
             )
         self.name = f"icf-{global_planner}"
         self.world, self.scenario = world, scenario
-        self.pool = AgentPool(world, config)
+        self.pool = AgentPool(world, config or PoolConfig(capacity=13))  # goal + 4 P x 3 B
         self.config = self.pool.config
         self.period = self.config.period
         self.global_planner = global_planner
@@ -226,10 +226,11 @@ class ICFPlanner:
         self.pool.clear()
         # B_best before any agent exists: the goal heuristic at the start pose
         self.default_field = _goal_fields(self.world, state.q).astype(self.base.field.dtype)
+        # a goal-heuristic agent stays in the pool next to the plans' agents (measured: static2
+        # with PRM failed 1 of 3 seeds without it, when a plan's field sets all collided)
+        self.pool.add(Agent(self.base.replace(field=self.default_field), "goal"))
         self._request(state, self.first_budget)
         self._receive(self.worker.wait())  # the first plan is awaited in both modes
-        if not self.pool.active.any():  # no plan: one goal-heuristic agent until one comes
-            self.pool.add(Agent(self.base.replace(field=self.default_field), "goal"))
         return self.update(state)
 
     def update(self, state: RobotState) -> Decision:
