@@ -220,6 +220,35 @@ def _run(args: argparse.Namespace) -> int:
     return 0 if result.success else 1
 
 
+def _viz(args: argparse.Namespace) -> int:
+    from .planners.registry import METHODS
+    from .runtime import configure_low_latency
+    from .world.scenarios import SCENARIOS
+
+    configure_low_latency()
+    if args.scenario not in SCENARIOS:
+        raise ValueError(f"unknown scenario {args.scenario!r}; expected one of {sorted(SCENARIOS)}")
+    if args.method not in METHODS:
+        raise ValueError(f"unknown method {args.method!r}; expected one of {sorted(METHODS)}")
+    if not 0 < args.port < 65536:
+        raise ValueError(f"--port must be in 1..65535, got {args.port}")
+    from .viz.app import Viewer
+
+    viewer = Viewer(
+        args.scenario, args.method, host=args.host, port=args.port, playing=not args.paused
+    )
+    print(f"icf viz: http://{args.host}:{viewer.port} ({args.scenario}, {args.method})", flush=True)
+    if args.record:
+        path = viewer.record(args.record, args.seconds)
+        print(f"recording written: {path}", flush=True)
+    try:
+        while True:
+            time.sleep(1.0)
+    except KeyboardInterrupt:
+        viewer.stop()
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="icf", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -257,6 +286,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=_run)
+    viz = sub.add_parser("viz", help="run a planner live in the browser (viser)")
+    viz.add_argument("scenario", help="static1, static2, dynamic1, dynamic2 or complex")
+    viz.add_argument("--method", default="cfp", help="any method of `icf run` (default: cfp)")
+    viz.add_argument("--host", default="127.0.0.1")
+    viz.add_argument("--port", type=int, default=8080)
+    viz.add_argument("--paused", action="store_true", help="start paused")
+    viz.add_argument("--record", help="first write a .viser recording of --seconds to this file")
+    viz.add_argument("--seconds", type=float, default=5.0, help="length of --record [s]")
+    viz.set_defaults(func=_viz)
     demo = sub.add_parser("demo", help="kinematics demo on the embedded Panda (or --model)")
     demo.add_argument(
         "--model", help="MJCF or URDF file with an 'ee' site (default: embedded Panda)"

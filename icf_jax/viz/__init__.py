@@ -1,0 +1,1 @@
+"""Browser visualisation with viser."""

@@ -1,0 +1,387 @@
+"""A viser viewer that runs a planner live: robot, obstacles, cloud, every agent's prediction.
+
+``Viewer(scenario, method)`` starts a viser server and a thread that steps a lockstep run
+(``sim.simulate.start_lockstep``) and redraws the scene at most ``rate`` times per second. Scene
+nodes are created once and updated in place (one line-segments node holds every agent's
+predicted end-effector path), so a long run does not grow the scene or the memory; the real
+end-effector trace keeps its last ``TRACE_POINTS`` points.
+
+GUI: scenario and method dropdowns, play / pause / step / reset, speed, sliders for k_cf, v_max
+and the number of agents (those three restart the run; a new agent count recompiles the batch),
+a checkbox per layer, live metrics and a plot of the best agent's cost over time. GUI events are
+printed (``gui: ...``) so scripts and tests can follow them.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import trimesh
+import viser
+import viser.uplot
+from scipy.spatial.transform import Rotation
+
+from ..agents.pool import PoolConfig
+from ..planners.registry import METHODS, make_planner
+from ..robot.kinematics import forward_kinematics
+from ..sim.simulate import LockstepRun, build_world, start_lockstep
+from ..world.cloud import cloud_at
+from ..world.primitives import obstacle_states
+from ..world.scenarios import SCENARIOS, load_scenario
+
+TRACE_POINTS = 2000
+CLOUD_COLOR = (30, 144, 255)
+LAYERS = ("robot", "control points", "obstacles", "cloud", "goal", "trace", "agents", "plan")
+
+
+def _cost_colors(cost: np.ndarray) -> np.ndarray:
+    """Green (cheapest) to grey (most expensive) per agent, uint8 RGB."""
+    finite = np.isfinite(cost)
+    c = np.where(finite, cost, np.nan)
+    lo, hi = (np.nanmin(c), np.nanmax(c)) if finite.any() else (0.0, 1.0)
+    s = np.clip((np.nan_to_num(c, nan=hi) - lo) / max(hi - lo, 1e-9), 0, 1)[:, None]
+    return ((1 - s) * np.array([40, 200, 80]) + s * np.array([170, 170, 170])).astype(np.uint8)
+
+
+class Viewer:
+    """Run ``method`` on ``scenario`` live in a browser (see the module docstring)."""
+
+    def __init__(
+        self,
+        scenario: str = "static1",
+        method: str = "cfp",
+        *,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        rate: float = 15.0,
+        playing: bool = True,
+        agents: int = 12,
+    ):
+        self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        self.port = self.server.get_port()
+        self.rate = rate
+        self.playing = playing
+        self.speed = 1.0
+        self.lock = threading.RLock()
+        self.events: list[str] = []
+        self.frames = 0
+        self.agent_counts: deque[int] = deque(maxlen=10_000)  # active agents per drawn frame
+        self.announced = False
+        self.best_costs: deque[tuple[float, float]] = deque(maxlen=600)
+        self.trace: deque[np.ndarray] = deque(maxlen=TRACE_POINTS)
+        self._stop = threading.Event()
+        self._gui(scenario, method, agents)
+        self.reset(scenario, method)
+        self.thread = threading.Thread(target=self._loop, name="icf-viz", daemon=True)
+        self.thread.start()
+
+    # -- GUI ------------------------------------------------------------------------------------
+    def _event(self, text: str) -> None:
+        self.events.append(text)
+        print(f"gui: {text}", flush=True)
+
+    def _gui(self, scenario: str, method: str, agents: int) -> None:
+        gui = self.server.gui
+        self.g_scenario = gui.add_dropdown("scenario", tuple(SCENARIOS), initial_value=scenario)
+        self.g_method = gui.add_dropdown("method", tuple(METHODS), initial_value=method)
+        buttons = gui.add_button_group("run", ("Play", "Pause", "Step", "Reset"))
+        self.g_speed = gui.add_slider("speed", 0.1, 4.0, 0.1, 1.0)
+        self.g_k_cf = gui.add_slider("k_cf", 0.05, 2.0, 0.05, 0.5)
+        self.g_v_max = gui.add_slider("v_max", 0.05, 0.6, 0.05, 0.3)
+        self.g_agents = gui.add_slider("agents", 2, 32, 1, agents)
+        with gui.add_folder("layers"):
+            self.g_layers = {name: gui.add_checkbox(name, True) for name in LAYERS}
+        self.g_metrics = gui.add_markdown("starting ...")
+        self.g_plot = gui.add_uplot(
+            data=(np.zeros(1), np.zeros(1)),
+            series=(viser.uplot.Series(label="t [s]"), viser.uplot.Series(label="best cost")),
+            title="best agent's cost",
+            aspect=2.0,
+        )
+
+        @buttons.on_click
+        def _(event) -> None:
+            value = event.target.value
+            self._event(value.lower())
+            if value == "Play":
+                self.playing = True
+            elif value == "Pause":
+                self.playing = False
+            elif value == "Step":
+                self.playing = False
+                with self.lock:
+                    self.run.step()
+                    self._draw()
+            else:
+                self.reset(self.g_scenario.value, self.g_method.value)
+
+        @self.g_speed.on_update
+        def _(_) -> None:
+            self.speed = float(self.g_speed.value)
+            self._event(f"speed {self.speed:.1f}")
+
+        for handle in (self.g_scenario, self.g_method, self.g_k_cf, self.g_v_max, self.g_agents):
+
+            @handle.on_update
+            def _(event) -> None:
+                self._event(f"{event.target.label} {event.target.value}")
+                self.reset(self.g_scenario.value, self.g_method.value)
+
+        for name, box in self.g_layers.items():
+
+            @box.on_update
+            def _(event, name=name) -> None:
+                self._event(f"layer {name} {event.target.value}")
+                for node in self.layer_nodes.get(name, []):
+                    node.visible = bool(event.target.value)
+
+    # -- run and scene --------------------------------------------------------------------------
+    def reset(self, scenario: str, method: str) -> None:
+        """(Re)start the run: builds the world and the planner, redraws the static scene."""
+        with self.lock:
+            old = getattr(self, "run", None)
+            if old is not None:
+                old.planner.close()
+            self.scenario = load_scenario(scenario)
+            self.world = build_world(self.scenario)
+            overrides = {"k_cf": float(self.g_k_cf.value), "v_max": float(self.g_v_max.value)}
+            pool = PoolConfig(capacity=int(self.g_agents.value))
+            planner = make_planner(
+                method, self.world, self.scenario, pool=pool, overrides=overrides
+            )
+            self.method = method
+            self.run: LockstepRun = start_lockstep(self.scenario, planner, self.world)
+            self.trace.clear()
+            self.best_costs.clear()
+            self._build_scene()
+            self._draw()
+
+    def _build_scene(self) -> None:
+        scene, world, sc = self.server.scene, self.world, self.scenario
+        scene.reset()
+        scene.set_up_direction("+z")
+        cam = self.server.initial_camera
+        cam.position = (1.5, -1.3, 1.1)
+        cam.look_at = (0.35, 0.0, 0.35)
+        cam.up = (0.0, 0.0, 1.0)
+        scene.add_grid("/grid", width=2.0, height=2.0, cell_size=0.1)
+        model = world.model
+        ico = trimesh.creation.icosphere(subdivisions=2)
+        n_sph = model.num_spheres
+        robot = scene.add_batched_meshes_simple(
+            "/robot/spheres",
+            ico.vertices.astype(np.float32),
+            ico.faces.astype(np.uint32),
+            batched_wxyzs=np.tile([1.0, 0, 0, 0], (n_sph, 1)),
+            batched_positions=np.zeros((n_sph, 3)),
+            batched_scales=np.asarray(model.sphere_radius, dtype=np.float32),
+            batched_colors=(235, 235, 240),
+        )
+        cps = scene.add_point_cloud(
+            "/robot/control_points",
+            np.zeros((1 + model.num_cps, 3), np.float32),
+            (250, 120, 20),
+            point_size=0.03,
+            point_shape="circle",
+        )
+        obstacles: list[Any] = []
+        for i, ob in enumerate(sc.obstacles):
+            color = (200, 70, 60)
+            node: Any
+            if ob.shape == "box":
+                node = scene.add_box(
+                    f"/obstacles/{i}", color, dimensions=2 * np.asarray(ob.size), opacity=0.5
+                )
+            elif ob.shape == "sphere":
+                node = scene.add_icosphere(f"/obstacles/{i}", ob.size[0], color, opacity=0.5)
+            else:
+                node = scene.add_cylinder(
+                    f"/obstacles/{i}", ob.size[0], 2 * ob.size[1], color, opacity=0.5
+                )
+            node.wxyz = np.asarray(ob.quat)
+            obstacles.append(node)
+        n_pts = int(world.template.valid.shape[0])
+        cloud = scene.add_point_cloud(
+            "/cloud",
+            np.zeros((n_pts, 3), np.float32),
+            CLOUD_COLOR,
+            point_size=0.012,
+            point_shading="flat",
+        )
+        goal = scene.add_frame(
+            "/goal",
+            wxyz=_rot_to_wxyz(np.asarray(sc.goal_rot)),
+            position=np.asarray(sc.goal_pos),
+            axes_length=0.1,
+            axes_radius=0.005,
+        )
+        trace = scene.add_line_segments(
+            "/trace", np.zeros((1, 2, 3)), (250, 200, 0), thickness=3, thickness_units="screen"
+        )
+        agents = scene.add_line_segments(
+            "/agents/paths",
+            np.zeros((1, 2, 3)),
+            (40, 200, 80),
+            thickness=2,
+            thickness_units="screen",
+        )
+        best = scene.add_line_segments(
+            "/agents/best",
+            np.zeros((1, 2, 3)),
+            (230, 30, 30),
+            thickness=5,
+            thickness_units="screen",
+        )
+        plan = scene.add_line_segments(
+            "/plan", np.zeros((1, 2, 3)), (150, 80, 220), thickness=2, thickness_units="screen"
+        )
+        self.nodes: dict[str, Any] = dict(
+            robot=robot,
+            cps=cps,
+            obstacles=obstacles,
+            cloud=cloud,
+            trace=trace,
+            agents=agents,
+            best=best,
+            plan=plan,
+        )
+        self.layer_nodes: dict[str, list[Any]] = {
+            "robot": [robot],
+            "control points": [cps],
+            "obstacles": obstacles,
+            "cloud": [cloud],
+            "goal": [goal],
+            "trace": [trace],
+            "agents": [agents, best],
+            "plan": [plan],
+        }
+        for name, box in self.g_layers.items():
+            for node in self.layer_nodes[name]:
+                node.visible = bool(box.value)
+        self._fk = jax.jit(lambda q: forward_kinematics(model, q))
+        self._cloud = jax.jit(lambda t: cloud_at(world.template, world.obstacles, t))
+        self._obstacles = jax.jit(lambda t: obstacle_states(world.obstacles, t)[0])
+
+    def _draw(self) -> None:
+        """Move every node to the run's current state (in place, no new nodes)."""
+        run, n = self.run, self.nodes
+        state = run.state
+        t = jnp.asarray(state.t)
+        kin = self._fk(state.q)
+        ee = np.asarray(kin.ee_pos, np.float32)
+        n["robot"].batched_positions = np.asarray(kin.sphere_pos, np.float32)
+        n["cps"].points = np.concatenate([ee[None], np.asarray(kin.cp_pos, np.float32)])
+        pos = np.asarray(self._obstacles(t))
+        for i, node in enumerate(n["obstacles"]):
+            node.position = pos[i]
+        cloud = self._cloud(t)
+        pts = np.array(cloud.points, np.float32)
+        valid = np.asarray(cloud.valid)
+        if valid.any():  # padding rows drawn on top of a real point (fixed node size)
+            pts[~valid] = pts[valid][0]
+        n["cloud"].points = pts
+        self.trace.append(ee)
+        if len(self.trace) > 1:
+            tr = np.asarray(self.trace)
+            n["trace"].points = np.stack([tr[:-1], tr[1:]], axis=1)
+        info = run.decision.info
+        ev = info.get("evaluation")
+        if ev is not None:
+            paths = ev.ee_pos[ev.active]  # (agents, horizon + 1, 3)
+            seg = np.stack([paths[:, :-1], paths[:, 1:]], axis=2).reshape(-1, 2, 3)
+            colors = np.repeat(_cost_colors(ev.cost[ev.active]), paths.shape[1] - 1, axis=0)
+            n["agents"].points = seg.astype(np.float32)
+            n["agents"].colors = np.repeat(colors[:, None], 2, axis=1)
+            b = ev.ee_pos[info["best"]]
+            n["best"].points = np.stack([b[:-1], b[1:]], axis=1).astype(np.float32)
+            self.best_costs.append((float(state.t), float(info["best_cost"])))
+            self.agent_counts.append(len(paths))
+            if not self.announced:  # for scripts and tests waiting for a complete scene
+                self.announced = True
+                print(f"viz: frame with robot, cloud and {len(paths)} agent paths", flush=True)
+        latest = getattr(run.planner, "latest", None)
+        if latest is not None:
+            cp = np.asarray(latest.cp_paths)  # (t, k1, 3)
+            n["plan"].points = (
+                np.stack([cp[:-1], cp[1:]], axis=2).reshape(-1, 2, 3).astype(np.float32)
+            )
+        self._metrics(ev, info)
+        self.frames += 1
+
+    def _metrics(self, ev, info) -> None:
+        loop, run = self.run.loop, self.run
+        cmd_ms = np.median(loop.iters[-200:]) * 1e3 if loop.iters else 0.0
+        lines = [
+            f"**{self.scenario.name} / {self.method}** — {loop.reason if run.done else 'running'}",
+            f"- time {float(run.state.t):.2f} s, goal error {loop.err_pos:.3f} m",
+            f"- clearance {loop.cls[-1]:.3f} m (min {loop.min_cl:.3f})",
+            f"- control command {cmd_ms:.3f} ms",
+            f"- fallback {'on' if run.decision.fallback else 'off'}",
+        ]
+        if ev is not None:
+            lines.append(f"- agents {int(ev.active.sum())}, best `{info['best_label']}`")
+        self.g_metrics.content = "\n".join(lines)
+        if len(self.best_costs) > 1:
+            data = np.asarray(self.best_costs)
+            self.g_plot.data = (data[:, 0], data[:, 1])
+
+    def _loop(self) -> None:
+        period = 1.0 / self.rate
+        while not self._stop.is_set():
+            t0 = time.perf_counter()
+            if self.playing and not self.run.done:
+                with self.lock:
+                    steps = max(1, int(round(self.speed * period / self.run.loop.dt)))
+                    for _ in range(steps):
+                        if self.run.step():
+                            break
+                    self._draw()
+            time.sleep(max(0.0, period - (time.perf_counter() - t0)))
+
+    # -- recording and notebooks ----------------------------------------------------------------
+    def record(self, path: str | Path, seconds: float) -> Path:
+        """Play ``seconds`` of robot time into a ``.viser`` recording (viser's scene player)."""
+        self.playing = False
+        with self.lock:
+            serializer = self.server.get_scene_serializer()
+            self._play_into(serializer, seconds)
+            path = Path(path)
+            path.write_bytes(serializer.serialize())
+        return path
+
+    def _play_into(self, serializer, seconds: float) -> None:
+        dt = self.run.loop.dt
+        steps = max(1, int(round(1.0 / (self.rate * dt))))
+        end = float(self.run.state.t) + seconds
+        while float(self.run.state.t) < end and not self.run.done:
+            for _ in range(steps):
+                if self.run.step():
+                    break
+            self._draw()
+            serializer.insert_sleep(steps * dt)
+
+    def notebook(self, seconds: float = 5.0, height: int = 500) -> None:
+        """Record ``seconds`` of the run and embed viser's player in a Jupyter cell."""
+        self.playing = False
+        with self.lock:
+            serializer = self.server.get_scene_serializer()
+            self._play_into(serializer, seconds)
+        serializer.show(height=height)
+
+    def stop(self) -> None:
+        self._stop.set()
+        self.thread.join(timeout=5)
+        self.run.planner.close()
+        self.server.stop()
+
+
+def _rot_to_wxyz(r: np.ndarray) -> np.ndarray:
+    x, y, z, w = Rotation.from_matrix(r).as_quat()
+    return np.array([w, x, y, z])
