@@ -23,14 +23,17 @@ def static1():
 
 def test_plan_agents_carry_the_extracted_field_vectors(static1):
     sc, world = static1
-    planner = ICFPlanner(world, sc, "rrtconnect", config=PoolConfig(capacity=13, horizon=16))
+    planner = ICFPlanner(world, sc, "rrtconnect", config=PoolConfig(capacity=16, horizon=16))
     try:
         planner.start(initial_state(world.model, sc.q_start))
         ex, path = planner.latest, planner.latest_path
         assert ex is not None and path is not None and planner.plans == {"solved": 1}
         agents = {a.label: a for a in planner.pool.slots if a is not None}
-        assert len(agents) == 13  # the goal-heuristic agent + 4 parameter sets x 3 field sets
-        goal = agents.pop("goal").params.field  # B_best before the first plan
+        heuristic = [k for k in agents if not k.startswith("plan")]
+        assert heuristic == ["goal0", "goal_line1", "random2", "random3"]
+        assert len(agents) == 16  # 4 heuristic agents + 4 parameter sets x 3 field sets
+        goal = agents.pop("goal0").params.field  # B_best before the first plan: goal heuristic
+        np.testing.assert_allclose(goal, planner.default_field, atol=1e-6)
         b_a1 = np.where(np.asarray(ex.valid1)[..., None], np.asarray(ex.b1), np.asarray(goal))
         b_a2 = np.where(np.asarray(ex.valid2)[..., None], np.asarray(ex.b2), b_a1)
         np.testing.assert_allclose(agents["plan1:best:B_A1"].params.field, b_a1, atol=1e-6)

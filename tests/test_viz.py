@@ -64,6 +64,10 @@ class _Viz:
             self.lines.put(line.rstrip())
 
     def wait_for(self, text: str, timeout: float = 300) -> str:
+        """The first line (printed so far or later) containing ``text``."""
+        for line in self.seen:
+            if text in line:
+                return line
         end = time.time() + timeout
         while time.time() < end:
             try:

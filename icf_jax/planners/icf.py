@@ -42,14 +42,16 @@ from ..agents.pool import (
     switch_fallback,
 )
 from ..agents.rollout import ControlParams, RobotState, World, make_params
-from ..fields.heuristics import goal_heuristic
 from ..global_planning.extraction import Extraction, extract_field_vectors
 from ..global_planning.ompl_plan import PlanRequest, PlanResponse, obstacles_at
 from ..global_planning.worker import PlannerWorker
 from ..robot.kinematics import forward_kinematics
 from ..world.cloud import cloud_at
 from ..world.scenarios import Scenario
+from .cfp import heuristic_field_sets
 from .planner import Decision
+
+ROOT_HEURISTICS = ("goal", "goal_line", "random", "random")
 
 # parameter sets derived from P_best: (label, multiplicative factors, absolute values)
 # (from the base parameters; every plan also sets q_posture and at least posture_gain)
@@ -67,16 +69,6 @@ def _extract(world: World, t, path, radius, num_obstacles: int) -> Extraction:
     return extract_field_vectors(world.model, cloud, path, num_obstacles, radius)
 
 
-@jax.jit
-def _goal_fields(world: World, q) -> jax.Array:
-    kin = forward_kinematics(world.model, q)
-    cloud = cloud_at(world.template, world.obstacles, jnp.zeros((), q.dtype))
-    points = jnp.concatenate([kin.ee_pos[None], kin.cp_pos])
-    goal_dir = world.goal_pos - kin.ee_pos
-    n = world.obstacles.capacity
-    return jax.vmap(lambda x: goal_heuristic(cloud, x, goal_dir, n))(points)
-
-
 class ICFPlanner:
     """Informed circular fields with one OMPL planner (see the module docstring)."""
 
@@ -89,7 +81,7 @@ class ICFPlanner:
         config: PoolConfig | None = None,
         replan: float = 1.0,
         time_budget: float = 0.8,
-        first_budget: float = 5.0,
+        first_budget: float = 10.0,
         resolution: float = 0.01,
         radius: float = 0.2,
         num_states: int = 32,
@@ -106,7 +98,8 @@ class ICFPlanner:
             )
         self.name = f"icf-{global_planner}"
         self.world, self.scenario = world, scenario
-        self.pool = AgentPool(world, config or PoolConfig(capacity=13))  # goal + 4 P x 3 B
+        # 4 heuristic agents + 4 parameter sets x 3 field sets of the latest plan
+        self.pool = AgentPool(world, config or PoolConfig(capacity=16))
         self.config = self.pool.config
         self.period = self.config.period
         self.global_planner = global_planner
@@ -224,11 +217,25 @@ class ICFPlanner:
         if self.worker is None:
             self.worker = PlannerWorker(seed=self.seed)
         self.pool.clear()
-        # B_best before any agent exists: the goal heuristic at the start pose
-        self.default_field = _goal_fields(self.world, state.q).astype(self.base.field.dtype)
-        # a goal-heuristic agent stays in the pool next to the plans' agents (measured: static2
-        # with PRM failed 1 of 3 seeds without it, when a plan's field sets all collided)
-        self.pool.add(Agent(self.base.replace(field=self.default_field), "goal"))
+        # heuristic agents (as CFP's first ones) stay in the pool next to the plans' agents: the
+        # robot has agents before the first plan arrives and when plans fail (measured: without
+        # them static2 collided whenever no plan came, and in 1 of 3 PRM seeds whose field sets
+        # all collided)
+        kin = forward_kinematics(self.world.model, state.q)
+        points = jnp.concatenate([kin.ee_pos[None], kin.cp_pos])
+        sets = heuristic_field_sets(
+            self.world,
+            state.t,
+            jnp.zeros_like(state.t),
+            points,
+            jnp.zeros_like(points),
+            kin.ee_pos,
+            jax.random.PRNGKey(self.seed),
+            ROOT_HEURISTICS,
+        )
+        self.default_field = sets[0]  # B_best before any agent was evaluated: goal heuristic
+        for i, (name, field) in enumerate(zip(ROOT_HEURISTICS, sets, strict=True)):
+            self.pool.add(Agent(self.base.replace(field=field), f"{name}{i}"))
         self._request(state, self.first_budget)
         self._receive(self.worker.wait())  # the first plan is awaited in both modes
         return self.update(state)
