@@ -166,9 +166,14 @@ def test_vlc_and_weights_match_numpy():
         w2 = min(1.0, (1 - unit(goal - x) @ unit(xc - x)) ** 2)
         closing = (xd - vc) @ unit(xc - x)
         w3 = 1 - np.exp(-(dmin / max(closing, 1e-6)) / tau)
-        expected = w1 * w2 * w3 if dmin <= rho else 1.0
+        goal_first = np.linalg.norm(goal - x) < dmin
+        expected = w1 * w2 * w3 if dmin <= rho and not goal_first else 1.0
         got = priority_weight(x, xd, goal, dmin, xc, vc, rho, tau)
         assert_close(got, expected, 1e-9)
+    # a goal in the obstacle's direction: no attraction, unless the goal is the closer one
+    z, xc = np.zeros(3), np.array([0.2, 0.0, 0.0])
+    assert float(priority_weight(z, z, np.array([0.3, 0, 0]), 0.2, xc, z, 0.3, 0.5)) < 1e-9
+    assert float(priority_weight(z, z, np.array([0.01, 0, 0]), 0.2, xc, z, 0.3, 0.5)) == 1.0
     # k_vlc: braking attraction switched off when slow and far, full when slow and accelerating
     f = np.array([-1.0, 0, 0])
     assert float(k_vlc(np.array([0.01, 0, 0]), f, 1.0, 0.05, 0.05, 0.3)) == 0.0

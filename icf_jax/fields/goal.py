@@ -22,7 +22,10 @@ from the closest obstacle point x_c within the detection range rho at distance d
     w3 = 1 - exp(-t_c / tau),  t_c = d_min / max(closing speed, eps)   (our definition: an
          obstacle that will be reached soon, moving or not, weakens the attraction)
 
-and w = 1 when no obstacle point is within rho.
+and w = 1 when no obstacle point is within rho, or when the goal is closer than the closest
+obstacle point (|x_goal - x| < d_min: the straight way to the goal cannot reach the obstacle).
+The second case is ours: without it w2 stalls the robot a centimetre from a goal that lies in
+the direction of an obstacle 20 cm away (measured in static1: k_vlc = 0.03 at 1.3 cm).
 """
 
 from __future__ import annotations
@@ -78,7 +81,8 @@ def priority_weight(
     closing = jnp.sum((xd - v_closest) * safe_unit(x_closest - x))
     t_contact = dm / jnp.maximum(closing, 1e-6)
     w3 = 1.0 - jnp.exp(-t_contact / tau)
-    return jnp.where(in_range, w1 * w2 * w3, 1.0)
+    goal_first = safe_norm(x_goal - x) < d_min
+    return jnp.where(in_range & ~goal_first, w1 * w2 * w3, 1.0)
 
 
 def k_vlc(
