@@ -113,7 +113,8 @@ def main() -> None:
             f"### {args.section}",
             "",
             f"`python scripts/eval_methods.py --methods {' '.join(args.methods)} --scenarios "
-            f"{' '.join(args.scenarios)} --seeds {args.seeds} --section {args.section}`; "
+            f"{' '.join(args.scenarios)} --seeds {args.seeds} --budget {args.budget} "
+            f"--section {args.section}`; "
             f"{len(rows)} runs, lockstep mode, judged by MuJoCo; {wall / 60:.0f} min of wall time.",
             f"Device: {device}. Date: {today()}. Lengths and durations are means over the "
             "successful runs; min clearance is over all runs; iteration = median control-command "
