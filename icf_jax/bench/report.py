@@ -44,4 +44,3 @@ def update_section(path: str | os.PathLike[str], key: str, body: str, title: str
         else f"{text.rstrip()}\n\n{block}\n"
     )
     path.write_text(text)
-
