@@ -63,11 +63,14 @@ class Viewer:
         rate: float = 15.0,
         playing: bool = True,
         agents: int = 12,
+        repeat: bool = False,
     ):
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.port = self.server.get_port()
         self.rate = rate
         self.playing = playing
+        self.repeat = repeat  # start the run again when it ends (demos, soak tests)
+        self.runs = 0
         self.speed = 1.0
         self.lock = threading.RLock()
         self.events: list[str] = []
@@ -158,6 +161,7 @@ class Viewer:
             )
             self.method = method
             self.run: LockstepRun = start_lockstep(self.scenario, planner, self.world)
+            self.runs += 1
             self.trace.clear()
             self.best_costs.clear()
             self._build_scene()
@@ -336,6 +340,8 @@ class Viewer:
         period = 1.0 / self.rate
         while not self._stop.is_set():
             t0 = time.perf_counter()
+            if self.playing and self.run.done and self.repeat:
+                self.reset(self.scenario.name, self.method)
             if self.playing and not self.run.done:
                 with self.lock:
                     steps = max(1, int(round(self.speed * period / self.run.loop.dt)))
