@@ -79,22 +79,23 @@ def main() -> None:
         "--points", type=int, nargs="+", default=[250, 1000] if on_cpu else [250, 1000, 4000]
     )
     parser.add_argument("--steps", type=int, default=1000)
+    parser.add_argument("--unroll", type=int, default=1, help="lax.scan unroll")
     parser.add_argument("--no-write", action="store_true")
     args = parser.parse_args()
     device = device_description()
     print(f"device: {device}")
-    fn = jax.jit(predict_batch, static_argnums=3)
+    fn = jax.jit(predict_batch, static_argnums=(3, 4))
     rows = []
     for n_points in args.points:
         world = snapshot_world(world_with_points(n_points), jnp.float32(0.0))
         for n_agents in args.agents:
             params, states = agents(world, n_agents)
             t0 = time.perf_counter()
-            jax.block_until_ready(fn(params, states, world, args.steps))
+            jax.block_until_ready(fn(params, states, world, args.steps, args.unroll))
             first = time.perf_counter() - t0
             params, states = agents(world, n_agents, seed=1)  # new agents: same compilation
             t0 = time.perf_counter()
-            final, trace = jax.block_until_ready(fn(params, states, world, args.steps))
+            final, trace = jax.block_until_ready(fn(params, states, world, args.steps, args.unroll))
             run = time.perf_counter() - t0
             rate = n_agents * args.steps / run
             ok = bool(np.all(np.isfinite(np.asarray(trace.q))))

@@ -65,25 +65,31 @@ def _record(state: RobotState, world: World) -> AgentTrace:
 
 
 def predict(
-    params: ControlParams, state: RobotState, world: World, num_steps: int
+    params: ControlParams, state: RobotState, world: World, num_steps: int, unroll: int = 1
 ) -> tuple[RobotState, AgentTrace]:
-    """Roll one agent out for ``num_steps`` steps; the trace includes the start state."""
+    """Roll one agent out for ``num_steps`` steps; the trace includes the start state.
+
+    ``unroll`` steps per loop iteration (``lax.scan``'s unroll): on a GPU, where every loop
+    iteration costs kernel launches and a loop-condition check, a larger value trades compile
+    time for run time."""
 
     def body(s, _):
         s = step(params, s, world)
         return s, _record(s, world)
 
-    final, trace = jax.lax.scan(body, state, None, length=num_steps)
+    final, trace = jax.lax.scan(body, state, None, length=num_steps, unroll=unroll)
     first = jax.tree.map(lambda x: x[None], _record(state, world))
     return final, jax.tree.map(lambda a, b: jnp.concatenate([a, b]), first, trace)
 
 
 def predict_batch(
-    params: ControlParams, state: RobotState, world: World, num_steps: int
+    params: ControlParams, state: RobotState, world: World, num_steps: int, unroll: int = 1
 ) -> tuple[RobotState, AgentTrace]:
     """:func:`predict` for a batch: ``params`` and ``state`` carry a leading agent axis, the
     world is shared."""
-    return jax.vmap(predict, in_axes=(0, 0, None, None))(params, state, world, num_steps)
+    return jax.vmap(predict, in_axes=(0, 0, None, None, None))(
+        params, state, world, num_steps, unroll
+    )
 
 
 def stack_agents(items: list) -> PyTree:
