@@ -8,8 +8,9 @@ time. A run ends with
 
 - ``success``: end effector within 1 cm and 0.05 rad of the goal pose, no collision so far;
 - ``collision``: the judge reports a negative clearance (the step and the pair are recorded);
-- ``stalled``: the end effector moved less than 1 mm in the last 3 s far from the goal (a local
-  minimum, or stuck at joint limits: ``at_joint_limit`` says which);
+- ``stalled``: in the last 3 s the end effector moved less than 1 mm and its orientation error
+  changed by less than 0.002 rad, away from the goal (a local minimum, or stuck at joint limits:
+  ``at_joint_limit`` says which);
 - ``timeout``: the time limit (60 s by default) passed;
 - ``numerical``: the command was not finite (never expected; reported, not hidden).
 
@@ -56,6 +57,7 @@ GOAL_POSITION_TOLERANCE = 0.01  # m
 GOAL_ROTATION_TOLERANCE = 0.05  # rad
 STALL_WINDOW = 3.0  # s
 STALL_DISTANCE = 1e-3  # m
+STALL_ROTATION = 2e-3  # rad
 
 
 @dataclasses.dataclass
@@ -160,6 +162,7 @@ class _Loop:
         start = self.judge.clearance(scenario.q_start, 0.0)
         self.ts, self.qs = [0.0], [np.asarray(scenario.q_start, dtype=np.float64)]
         self.ees: list[np.ndarray] = []
+        self.rots: list[float] = []
         self.cls = [start.distance]
         self.iters: list[float] = []
         self.min_cl, self.pair = start.distance, (start.robot_geom, start.obstacle)
@@ -173,6 +176,7 @@ class _Loop:
         q_new = np.asarray(new_state.q, dtype=np.float64)
         ee = np.asarray(cmd.ee_pos, dtype=np.float64)  # pose at the state this command saw
         self.ees.append(ee)
+        self.rots.append(float(rot))
         self.fallback_steps += int(fallback)
         self.err_pos = float(np.linalg.norm(ee - self.scenario.goal_pos))
         self.err_rot = float(rot)
@@ -193,7 +197,11 @@ class _Loop:
             self.reason = "collision"
             return True
         s = self.stall_steps
-        if k >= s and np.linalg.norm(ee - self.ees[-s]) < STALL_DISTANCE:
+        if (
+            k >= s
+            and np.linalg.norm(ee - self.ees[-s]) < STALL_DISTANCE
+            and abs(self.rots[-1] - self.rots[-s]) < STALL_ROTATION
+        ):
             self.reason = "stalled"
             return True
         return False
