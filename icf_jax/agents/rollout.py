@@ -65,7 +65,9 @@ class ControlParams(PyTree):
     apf_eta: Float[Array, ""]  # APF gain [m^3/s^2]
     apf_rho_0: Float[Array, ""]  # APF influence distance [m]
     k_jla: Float[Array, ""]  # joint-limit spring [1/s^2]
-    jla_margin: Float[Array, ""]  # joint-limit spring activation margin [rad]
+    # joint-limit spring activation margin [rad]; 0.1 (not 0.15): with 0.15 the spring on joint 5
+    # held the hand 0.055 rad off the goal orientation in static2 (measured, ICF)
+    jla_margin: Float[Array, ""]
     lambda_0: Float[Array, ""]  # pseudo-inverse damping at a singularity
     m_0: Float[Array, ""]  # manipulability below which damping starts
     k_ns: Float[Array, ""]  # nullspace gain toward higher manipulability (0: off) [1/s^2]
@@ -94,7 +96,7 @@ DEFAULTS = dict(
     apf_eta=0.01,
     apf_rho_0=0.25,
     k_jla=20.0,
-    jla_margin=0.15,
+    jla_margin=0.1,
     lambda_0=0.1,
     m_0=0.01,
     k_ns=0.0,
