@@ -171,13 +171,13 @@ def test_worker_survives_a_kill_and_abandons_late_plans():
         pid = worker.pid
         assert pid is not None
         os.kill(pid, signal.SIGKILL)
-        crashed = worker.wait(timeout=10)
+        crashed = worker.wait(timeout=60)
         assert crashed is not None and crashed.status == "crashed" and crashed.request_id == 2
         assert worker.restarts == 1 and worker.pid != pid
         # a plan that takes longer than its deadline is abandoned; poll never blocks meanwhile
         worker.submit(request("rrtstar", 5.0, 3), deadline=1.0)
         assert worker.poll() is None and worker.busy
-        late = worker.wait(timeout=10)
+        late = worker.wait(timeout=120)
         assert late is not None and late.status == "timeout" and late.path is None
         assert worker.restarts == 2 and worker.failures == ["crashed", "timeout"]
         worker.submit(request("prm", 2.0, 4))

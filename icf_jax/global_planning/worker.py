@@ -3,7 +3,8 @@
 Protocol: the parent sends a :class:`PlanRequest` through a pipe, the worker answers with a
 :class:`PlanResponse`; one request at a time. The parent never blocks unless it asks to
 (:meth:`PlannerWorker.wait`): :meth:`PlannerWorker.poll` returns at once. A request that has not
-been answered by its deadline (time budget + ``grace`` by default) is abandoned: the worker is
+been answered by its deadline (time budget + ``grace`` by default, counted from when a freshly
+started worker reports that it is ready) is abandoned: the worker is
 killed and restarted and a ``timeout`` response is returned; a worker that dies mid-plan is
 detected, restarted, and reported as ``crashed``. The caller carries on with its current agents
 (or the fallback) meanwhile.
@@ -19,6 +20,9 @@ from multiprocessing.connection import Connection
 
 from .ompl_plan import PlanRequest, PlanResponse
 
+READY = "ready"
+STARTUP = 60.0  # s a fresh worker may take to import its modules before deadlines count
+
 
 def _serve(inbox: Connection, outbox: Connection, seed: int) -> None:
     from ompl import util as ou
@@ -26,6 +30,7 @@ def _serve(inbox: Connection, outbox: Connection, seed: int) -> None:
     from .ompl_plan import plan
 
     ou.RNG.setSeed(seed + 1)  # OMPL's sampling (its seed must be > 0); PRM stays timing-dependent
+    outbox.send(READY)  # imports done: deadlines count from here
 
     while True:
         try:
@@ -57,6 +62,8 @@ class PlannerWorker:
         self.deadline = 0.0
         self.sent_at = 0.0
         self.restarts = 0
+        self.ready = False
+        self.limit = 0.0
         self.failures: list[str] = []
         self._start()
 
@@ -72,6 +79,7 @@ class PlannerWorker:
         )
         os.close(req_r)
         os.close(res_w)
+        self.ready = False
         self.outbox = Connection(req_w, readable=False)
         self.conn = Connection(res_r, writable=False)
 
@@ -110,8 +118,8 @@ class PlannerWorker:
             raise RuntimeError("the worker is busy; poll() until its response arrives")
         assert self.outbox is not None
         self.sent_at = time.perf_counter()
-        limit = request.time_budget + self.grace if deadline is None else deadline
-        self.deadline = self.sent_at + limit
+        self.limit = request.time_budget + self.grace if deadline is None else deadline
+        self.deadline = self.sent_at + self.limit + (0.0 if self.ready else STARTUP)
         try:
             self.outbox.send(request)
         except (BrokenPipeError, OSError):
@@ -136,8 +144,12 @@ class PlannerWorker:
             return None
         assert self.conn is not None
         try:
-            if self.conn.poll():
+            while self.conn.poll():
                 response = self.conn.recv()
+                if response == READY:  # the deadline counts from when the worker can plan
+                    self.ready = True
+                    self.deadline = max(self.sent_at, time.perf_counter()) + self.limit
+                    continue
                 self.pending = None
                 return response
         except (EOFError, OSError):
