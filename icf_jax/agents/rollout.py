@@ -42,6 +42,10 @@ from ..world.cloud import CloudTemplate, PointCloud, cloud_at
 from ..world.primitives import ObstacleSet
 
 METHODS = ("cf", "cf-fixed", "apf")
+# The agent planners (CFP, ICF) start from a 0.1 rad joint-limit margin: with 0.15 the spring on
+# joint 5 held the hand 0.055 rad off the goal orientation in static2 (ICF, measured); the
+# reactive methods keep 0.15 (APF stalled 1.05 cm from static1's goal with 0.1, measured).
+AGENT_JLA_MARGIN = 0.1
 
 
 class ControlParams(PyTree):
@@ -65,8 +69,7 @@ class ControlParams(PyTree):
     apf_eta: Float[Array, ""]  # APF gain [m^3/s^2]
     apf_rho_0: Float[Array, ""]  # APF influence distance [m]
     k_jla: Float[Array, ""]  # joint-limit spring [1/s^2]
-    # joint-limit spring activation margin [rad]; 0.1 (not 0.15): with 0.15 the spring on joint 5
-    # held the hand 0.055 rad off the goal orientation in static2 (measured, ICF)
+    # joint-limit spring activation margin [rad]; the agent planners use AGENT_JLA_MARGIN
     jla_margin: Float[Array, ""]
     lambda_0: Float[Array, ""]  # pseudo-inverse damping at a singularity
     m_0: Float[Array, ""]  # manipulability below which damping starts
@@ -96,7 +99,7 @@ DEFAULTS = dict(
     apf_eta=0.01,
     apf_rho_0=0.25,
     k_jla=20.0,
-    jla_margin=0.1,
+    jla_margin=0.15,
     lambda_0=0.1,
     m_0=0.01,
     k_ns=0.0,

@@ -35,7 +35,7 @@ from ..agents.pool import (
     pool_summary,
     switch_fallback,
 )
-from ..agents.rollout import ControlParams, RobotState, World, make_params
+from ..agents.rollout import AGENT_JLA_MARGIN, ControlParams, RobotState, World, make_params
 from ..fields.heuristics import HEURISTICS, field_vectors
 from ..robot.kinematics import forward_kinematics
 from ..world.cloud import cloud_at
@@ -118,7 +118,7 @@ class CFPPlanner:
                     world.obstacles.capacity,
                     "cf-fixed",
                     dt=dt,
-                    **{**(overrides or {}), **extra},
+                    **{"jla_margin": AGENT_JLA_MARGIN, **(overrides or {}), **extra},
                 ),
             )
             for label, extra in param_sets

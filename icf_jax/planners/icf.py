@@ -41,7 +41,7 @@ from ..agents.pool import (
     pool_summary,
     switch_fallback,
 )
-from ..agents.rollout import ControlParams, RobotState, World, make_params
+from ..agents.rollout import AGENT_JLA_MARGIN, ControlParams, RobotState, World, make_params
 from ..global_planning.extraction import Extraction, extract_field_vectors
 from ..global_planning.ompl_plan import PlanRequest, PlanResponse, obstacles_at
 from ..global_planning.worker import PlannerWorker
@@ -116,7 +116,7 @@ class ICFPlanner:
             world.obstacles.capacity,
             "cf-fixed",
             dt=self.config.agent_dt,
-            **(overrides or {}),
+            **{"jla_margin": AGENT_JLA_MARGIN, **(overrides or {})},
         )
         PlanRequest(  # validate the planner settings now, not in the worker
             scenario.robot,
