@@ -82,6 +82,9 @@ def main() -> None:
     parser.add_argument("--budget", type=float, default=5.0, help="global planners alone [s]")
     parser.add_argument("--section", required=True, help="section name in docs/methods.md")
     parser.add_argument("--log", help="JSON lines file (default: out/eval-SECTION.jsonl)")
+    parser.add_argument(
+        "--report", action="store_true", help="only write the table of the runs in the log"
+    )
     args = parser.parse_args()
     configure_low_latency()
     log = Path(args.log or f"out/eval-{args.section}.jsonl")
@@ -93,7 +96,7 @@ def main() -> None:
         for m in args.methods
         for s in args.scenarios
         for k in range(args.seeds)
-        if (m, s, k) not in have
+        if (m, s, k) not in have and not args.report
     ]
     device = device_description()
     print(f"device: {device}; {len(jobs)} runs to do, {len(have)} already in {log}")
@@ -115,7 +118,8 @@ def main() -> None:
             f"`python scripts/eval_methods.py --methods {' '.join(args.methods)} --scenarios "
             f"{' '.join(args.scenarios)} --seeds {args.seeds} --budget {args.budget} "
             f"--section {args.section}`; "
-            f"{len(rows)} runs, lockstep mode, judged by MuJoCo; {wall / 60:.0f} min of wall time.",
+            f"{len(rows)} runs done, lockstep mode, judged by MuJoCo; {wall / 60:.0f} min of wall "
+            "time.",
             f"Device: {device}. Date: {today()}. Lengths and durations are means over the "
             "successful runs; min clearance is over all runs; iteration = median control-command "
             "time (* = planning time of a global planner alone).",
