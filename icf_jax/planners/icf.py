@@ -25,6 +25,7 @@ the agents carry on.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import time
 from typing import Any
@@ -182,6 +183,14 @@ class ICFPlanner:
             q_posture=end, k_posture=jnp.maximum(p_best.k_posture, self.posture_gain)
         )
         base = self.base.replace(q_posture=end, k_posture=p_best.k_posture)
+        # agents already in the pool (heuristic ones, older plans') get the new posture too:
+        # without it a heuristic agent chosen near the goal stalled on the wrong IK branch
+        for i, agent in enumerate(self.pool.slots):
+            if agent is not None:
+                gain = jnp.maximum(agent.params.k_posture, self.posture_gain)
+                self.pool.slots[i] = dataclasses.replace(
+                    agent, params=agent.params.replace(q_posture=end, k_posture=gain)
+                )
         b_best = np.asarray(p_best.field)
         b_a1 = np.where(np.asarray(ex.valid1)[..., None], np.asarray(ex.b1), b_best)
         b_a2 = np.where(np.asarray(ex.valid2)[..., None], np.asarray(ex.b2), b_a1)
