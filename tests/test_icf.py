@@ -31,14 +31,17 @@ def test_plan_agents_carry_the_extracted_field_vectors(static1):
         agents = {a.label: a for a in planner.pool.slots if a is not None}
         heuristic = [k for k in agents if not k.startswith("plan")]
         assert heuristic == ["goal0", "goal_line1", "random2", "random3"]
-        assert len(agents) == 16  # 4 heuristic agents + 4 parameter sets x 3 field sets
-        goal = agents.pop("goal0").params.field  # B_best before the first plan: goal heuristic
+        # 4 heuristic agents + 4 parameter sets x 3 field sets, less (P_best, B_best): before any
+        # evaluation P_best is the goal-heuristic agent, which took the plan's posture itself
+        assert len(agents) == 15 and "plan1:best:B_best" not in agents
+        goal_agent = agents.pop("goal0").params
+        np.testing.assert_allclose(goal_agent.q_posture, path[-1], atol=1e-6)
+        goal = goal_agent.field  # B_best before the first plan: the goal heuristic
         np.testing.assert_allclose(goal, planner.default_field, atol=1e-6)
         b_a1 = np.where(np.asarray(ex.valid1)[..., None], np.asarray(ex.b1), np.asarray(goal))
         b_a2 = np.where(np.asarray(ex.valid2)[..., None], np.asarray(ex.b2), b_a1)
         np.testing.assert_allclose(agents["plan1:best:B_A1"].params.field, b_a1, atol=1e-6)
         np.testing.assert_allclose(agents["plan1:best:B_A2"].params.field, b_a2, atol=1e-6)
-        np.testing.assert_allclose(agents["plan1:best:B_best"].params.field, goal, atol=1e-6)
         for label in ("posture", "manip", "weak"):
             for b in ("B_best", "B_A1", "B_A2"):
                 agent = agents[f"plan1:{label}:{b}"].params
