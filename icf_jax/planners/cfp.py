@@ -33,13 +33,12 @@ from ..agents.pool import (
     Evaluation,
     PoolConfig,
     pool_summary,
-    switch_fallback,
 )
 from ..agents.rollout import AGENT_JLA_MARGIN, ControlParams, RobotState, World, make_params
 from ..fields.heuristics import HEURISTICS, field_vectors
 from ..robot.kinematics import forward_kinematics
 from ..world.cloud import cloud_at
-from .planner import Decision
+from .planner import Decision, agent_decision
 
 DEFAULT_PARAM_SETS: tuple[tuple[str, dict[str, float]], ...] = (
     ("base", {}),
@@ -179,25 +178,11 @@ class CFPPlanner:
             self.start_pos = None
             return self.start(state)
         ev = pool.evaluate(state)
-        best = pool.select(ev)
+        decision = agent_decision(pool, ev, state, self.fallback, self.real_dt)
         self._spawn(ev)
-        ee = np.asarray(forward_kinematics(self.world.model, state.q).ee_pos)
-        now = float(np.linalg.norm(ee - np.asarray(self.world.goal_pos)))
-        self.fallback = switch_fallback(self.fallback, ev, now, self.config)
+        self.fallback = decision.fallback
         self.plan_ms.append((time.perf_counter() - t0) * 1e3)
-        slot = pool.slots[best]
-        assert slot is not None
-        return Decision(
-            pool.best_params(self.real_dt),
-            self.fallback,
-            info={
-                "best": best,
-                "best_label": slot.label,
-                "best_cost": float(ev.cost[best]),
-                "active": int(ev.active.sum()),
-                "evaluation": ev,
-            },
-        )
+        return decision
 
     def _spawn(self, ev: Evaluation) -> None:
         pool, cfg = self.pool, self.config

@@ -40,7 +40,6 @@ from ..agents.pool import (
     AgentPool,
     PoolConfig,
     pool_summary,
-    switch_fallback,
 )
 from ..agents.rollout import AGENT_JLA_MARGIN, ControlParams, RobotState, World, make_params
 from ..global_planning.extraction import Extraction, extract_field_vectors
@@ -50,7 +49,7 @@ from ..robot.kinematics import forward_kinematics
 from ..world.cloud import cloud_at
 from ..world.scenarios import Scenario
 from .cfp import heuristic_field_sets
-from .planner import Decision
+from .planner import Decision, agent_decision
 
 ROOT_HEURISTICS = ("goal", "goal_line", "random", "random")
 
@@ -255,24 +254,10 @@ class ICFPlanner:
         self._plan_step(state)
         pool.prune(np.asarray(state.q), float(state.t))
         ev = pool.evaluate(state)
-        best = pool.select(ev)
-        ee = np.asarray(forward_kinematics(self.world.model, state.q).ee_pos)
-        now = float(np.linalg.norm(ee - np.asarray(self.world.goal_pos)))
-        self.fallback = switch_fallback(self.fallback, ev, now, self.config)
+        decision = agent_decision(pool, ev, state, self.fallback, self.real_dt)
+        self.fallback = decision.fallback
         self.plan_ms.append((time.perf_counter() - t0) * 1e3)
-        slot = pool.slots[best]
-        assert slot is not None
-        return Decision(
-            pool.best_params(self.real_dt),
-            self.fallback,
-            info={
-                "best": best,
-                "best_label": slot.label,
-                "best_cost": float(ev.cost[best]),
-                "active": int(ev.active.sum()),
-                "evaluation": ev,
-            },
-        )
+        return decision
 
     def summary(self) -> dict[str, Any]:
         out = pool_summary(self.pool, self.plan_ms)

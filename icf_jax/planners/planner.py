@@ -11,7 +11,11 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Protocol
 
+import numpy as np
+
+from ..agents.pool import AgentPool, Evaluation, switch_fallback
 from ..agents.rollout import ControlParams, RobotState
+from ..robot.kinematics import forward_kinematics
 
 
 @dataclasses.dataclass
@@ -54,3 +58,26 @@ class FixedPlanner:
 
     def close(self) -> None:
         pass
+
+
+def agent_decision(
+    pool: AgentPool, ev: Evaluation, state: RobotState, fallback: bool, real_dt: float
+) -> Decision:
+    """The decision of an agent planner after one evaluation: the best agent's parameters for
+    the real robot and the fallback's next state (``switch_fallback``)."""
+    best = pool.select(ev)
+    ee = np.asarray(forward_kinematics(pool.world.model, state.q).ee_pos)
+    now = float(np.linalg.norm(ee - np.asarray(pool.world.goal_pos)))
+    slot = pool.slots[best]
+    assert slot is not None
+    return Decision(
+        pool.best_params(real_dt),
+        switch_fallback(fallback, ev, now, pool.config),
+        info={
+            "best": best,
+            "best_label": slot.label,
+            "best_cost": float(ev.cost[best]),
+            "active": int(ev.active.sum()),
+            "evaluation": ev,
+        },
+    )

@@ -226,26 +226,18 @@ class Viewer:
             axes_length=0.1,
             axes_radius=0.005,
         )
-        trace = scene.add_line_segments(
-            "/trace", np.zeros((1, 2, 3)), (250, 200, 0), thickness=3, thickness_units="screen"
-        )
-        agents = scene.add_line_segments(
-            "/agents/paths",
-            np.zeros((1, 2, 3)),
-            (40, 200, 80),
-            thickness=2,
-            thickness_units="screen",
-        )
-        best = scene.add_line_segments(
-            "/agents/best",
-            np.zeros((1, 2, 3)),
-            (230, 30, 30),
-            thickness=5,
-            thickness_units="screen",
-        )
-        plan = scene.add_line_segments(
-            "/plan", np.zeros((1, 2, 3)), (150, 80, 220), thickness=2, thickness_units="screen"
-        )
+
+        def lines(name: str, color: tuple[int, int, int], width: float):
+            # one node per layer, created empty and updated in place (pixels wide)
+            empty = np.zeros((1, 2, 3))
+            return scene.add_line_segments(
+                name, empty, color, thickness=width, thickness_units="screen"
+            )
+
+        trace = lines("/trace", (250, 200, 0), 3)
+        agents = lines("/agents/paths", (40, 200, 80), 2)  # every agent's prediction
+        best = lines("/agents/best", (230, 30, 30), 5)
+        plan = lines("/plan", (150, 80, 220), 2)
         self.nodes: dict[str, Any] = dict(
             robot=robot,
             cps=cps,
