@@ -3,7 +3,8 @@
 ``icf run SCENARIO --method M`` simulates a planner on a scenario (progress bar, metrics table,
 ``result.json`` with a top-level ``success`` and ``trajectory.npz`` in ``--out``); exit code 0 if
 the goal was reached, 1 if the run ended otherwise (collision, stall, timeout), 2 for bad input.
-``icf demo`` prints the embedded Panda's kinematics and times jitted FK + Jacobians.
+``icf bench table|random|mbm`` runs the benchmark suites (``icf_jax.bench``; resumable, reports in
+``--out``). ``icf demo`` prints the embedded Panda's kinematics and times jitted FK + Jacobians.
 """
 
 from __future__ import annotations
@@ -153,7 +154,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.method in GLOBAL_METHODS:
         if overrides:
             raise ValueError(f"--set does not apply to the global planner {args.method!r}")
-        result = simulate_global(scenario, args.method, time_budget=args.budget)
+        result = simulate_global(scenario, args.method, time_budget=args.budget, seed=args.seed)
     else:
         world = build_world(scenario)
         planner = make_planner(
@@ -249,6 +250,59 @@ def _viz(args: argparse.Namespace) -> int:
     return 0
 
 
+def _bench(args: argparse.Namespace) -> int:
+    from .runtime import configure_low_latency
+
+    configure_low_latency()
+    if args.jobs < 1:
+        raise ValueError(f"--jobs must be >= 1, got {args.jobs}")
+    if not args.budget > 0:
+        raise ValueError(f"--budget must be > 0 s, got {args.budget}")
+    if args.suite == "table":
+        from .bench.table import GLOBAL, REACTIVE, SCENARIOS, bench_table
+
+        report = bench_table(
+            args.out or "out/bench-table",
+            methods=args.methods or REACTIVE + GLOBAL,
+            scenarios=args.scenarios or SCENARIOS,
+            successes=args.successes,
+            max_attempts=args.max_attempts,
+            budget=args.budget,
+            workers=args.jobs,
+        )
+        from .bench.table import markdown
+
+        print(markdown(report["rows"]))
+    elif args.suite == "random":
+        from .bench.suite import RANDOM_METHODS, bench_random, markdown
+
+        report = bench_random(
+            args.n,
+            args.seed,
+            methods=args.methods or RANDOM_METHODS,
+            out=args.out or "out/bench-random",
+            time_limit=args.time_limit,
+            budget=args.budget,
+            workers=args.jobs,
+        )
+        print(markdown(report["rows"]))
+    else:
+        from .bench.suite import MBM_METHODS, bench_mbm, markdown
+
+        report = bench_mbm(
+            args.path,
+            methods=args.methods or MBM_METHODS,
+            per_family=args.per_family,
+            urdf=args.urdf,
+            out=args.out or "out/bench-mbm",
+            budget=args.budget,
+            workers=args.jobs,
+        )
+        print(markdown(report["rows"], "family/method"))
+    print(f"device: {report['device']}; {report['wall_s_this_call'] / 60:.1f} min of wall time")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="icf", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -295,6 +349,32 @@ def build_parser() -> argparse.ArgumentParser:
     viz.add_argument("--record", help="first write a .viser recording of --seconds to this file")
     viz.add_argument("--seconds", type=float, default=5.0, help="length of --record [s]")
     viz.set_defaults(func=_viz)
+    bench = sub.add_parser("bench", help="benchmark suites: table, random, mbm")
+    suites = bench.add_subparsers(dest="suite", required=True)
+    table = suites.add_parser("table", help="the paper's comparison table on the five scenarios")
+    table.add_argument("--scenarios", nargs="+", help="subset of the five scenarios")
+    table.add_argument(
+        "--successes", type=int, default=10, help="stochastic methods: successes wanted"
+    )
+    table.add_argument(
+        "--max-attempts", type=int, default=15, help="stochastic methods: cap on runs per cell"
+    )
+    rnd = suites.add_parser("random", help="randomized scenarios from the generator")
+    rnd.add_argument("--n", type=int, default=200, help="number of scenarios")
+    rnd.add_argument("--seed", type=int, default=0, help="first generator seed")
+    rnd.add_argument("--time-limit", type=float, default=60.0, help="per run [s]")
+    mbm = suites.add_parser("mbm", help="MotionBenchMaker problems (folder of families)")
+    mbm.add_argument("path", help="folder of problem families, e.g. ../shared/data/mbm/problems")
+    mbm.add_argument("--per-family", type=int, default=10, help="first N problems per family")
+    mbm.add_argument("--urdf", help="robot URDF (default: ../panda_mbm/panda_spherized.urdf)")
+    for p in (table, rnd, mbm):
+        p.add_argument("--methods", nargs="+", help="methods to run (default: the suite's)")
+        p.add_argument("--out", help="output folder (default: out/bench-SUITE)")
+        p.add_argument("--jobs", type=int, default=1, help="parallel worker processes")
+        p.add_argument(
+            "--budget", type=float, default=0.5, help="planning time of global planners [s]"
+        )
+    bench.set_defaults(func=_bench)
     demo = sub.add_parser("demo", help="kinematics demo on the embedded Panda (or --model)")
     demo.add_argument(
         "--model", help="MJCF or URDF file with an 'ee' site (default: embedded Panda)"

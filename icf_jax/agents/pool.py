@@ -32,7 +32,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..robot.kinematics import forward_kinematics
+from ..robot.kinematics import end_effector_position
 from .batch import AgentTrace, predict_batch, snapshot_world
 from .cost import CostTerms, CostWeights, default_cost_weights, trajectory_cost
 from .rollout import ControlParams, RobotState, World
@@ -198,7 +198,7 @@ class AgentPool:
         index = int(round((t - last.t) / self.config.agent_dt))
         if not 0 <= index <= self.config.horizon:
             return []
-        ee = np.asarray(forward_kinematics(self.world.model, jnp.asarray(q)).ee_pos)
+        ee = np.asarray(end_effector_position(self.world.model, jnp.asarray(q)))
         gone = []
         for i, agent in enumerate(self.slots):
             if agent is None or i == self.best or not last.active[i]:
@@ -215,7 +215,7 @@ class AgentPool:
             raise RuntimeError("the agent pool is empty; add an agent first")
         first = next(a for a in self.slots if a is not None)
         agents = [a if a is not None else first for a in self.slots]
-        params = jax.tree.map(lambda *xs: jnp.stack(xs), *[a.params for a in agents])
+        params = jax.tree.map(lambda *xs: np.stack(xs), *[a.params for a in agents])  # host stack
         # moving obstacles are predicted at constant velocity: snapshot at the real time
         trace, terms = _evaluate(
             params, state.q, state.dq, state.t, self.world, self.weights, self.config.horizon

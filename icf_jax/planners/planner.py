@@ -15,7 +15,7 @@ import numpy as np
 
 from ..agents.pool import AgentPool, Evaluation, switch_fallback
 from ..agents.rollout import ControlParams, RobotState
-from ..robot.kinematics import forward_kinematics
+from ..robot.kinematics import end_effector_position
 
 
 @dataclasses.dataclass
@@ -66,7 +66,7 @@ def agent_decision(
     """The decision of an agent planner after one evaluation: the best agent's parameters for
     the real robot and the fallback's next state (``switch_fallback``)."""
     best = pool.select(ev)
-    ee = np.asarray(forward_kinematics(pool.world.model, state.q).ee_pos)
+    ee = np.asarray(end_effector_position(pool.world.model, state.q))
     now = float(np.linalg.norm(ee - np.asarray(pool.world.goal_pos)))
     slot = pool.slots[best]
     assert slot is not None

@@ -20,7 +20,11 @@ METHODS = {
         for p in PLANNERS
     },
 }
-GLOBAL_METHODS = {p: f"OMPL {p} alone, executed open loop (static scenes)" for p in PLANNERS}
+GLOBAL_METHODS = {
+    **{p: f"OMPL {p} alone, executed open loop (static scenes)" for p in PLANNERS},
+    "stomp": "STOMP trajectory optimisation (Kalakrishnan et al.), open loop (static scenes)",
+    "chomp": "CHOMP-style gradient trajectory optimisation with optax, open loop (static scenes)",
+}
 
 
 def make_planner(

@@ -105,6 +105,13 @@ def forward_kinematics(model: RobotModel, q: Float[ArrayLike, " num_joints"]) ->
     )
 
 
+@jax.jit
+def end_effector_position(model: RobotModel, q: Float[ArrayLike, " num_joints"]) -> Array:
+    """World end-effector position [m], jitted: for host-side loops that need it every cycle
+    (eager ``forward_kinematics`` dispatches ~400 small ops, ~50 ms on 2 cores)."""
+    return forward_kinematics(model, q).ee_pos
+
+
 def _attach(
     body_pos: Array, body_rot: Array, bodies: tuple[int, ...], local: Float[Array, "m 3"]
 ) -> Float[Array, "m 3"]:

@@ -1,4 +1,4 @@
-"""A global planner alone: plan once with OMPL, then execute the joint path open loop.
+"""A global planner alone: plan once (OMPL, STOMP or CHOMP), then execute the path open loop.
 
 For static scenes only (the plan never sees an obstacle move). The joint path is timed with the
 same end-effector speed limit as the reactive controllers (``v_max``) and the joint velocity
@@ -20,6 +20,7 @@ from ..agents.rollout import DEFAULTS
 from ..global_planning.ompl_plan import PLANNERS, PlanRequest, plan
 from ..robot.kinematics import forward_kinematics
 from ..robot.so3 import rotation_error
+from ..trajopt.plan import TRAJOPT, plan_trajopt
 from ..world.scenarios import Scenario
 from .simulate import RunResult, _Loop, build_world
 
@@ -47,10 +48,16 @@ def simulate_global(
     resolution: float = 0.01,
     num_states: int = 64,
     spacing: float = 0.03,
+    seed: int = 0,
 ) -> RunResult:
-    """Plan ``scenario`` with one OMPL planner and execute the path; see the module docstring."""
-    if planner not in PLANNERS:
-        raise ValueError(f"unknown global planner {planner!r}; expected one of {PLANNERS}")
+    """Plan ``scenario`` with one global planner and execute the path; see the module docstring.
+
+    ``seed`` seeds the trajectory optimisers; OMPL's sampler is seeded once per process by OMPL
+    itself (re-seeding it in-process is not deterministic), so OMPL runs here differ run to run.
+    """
+    known = PLANNERS + TRAJOPT
+    if planner not in known:
+        raise ValueError(f"unknown global planner {planner!r}; expected one of {known}")
     moving = [ob.name or ob.shape for ob in scenario.obstacles if ob.motion.kind != "static"]
     if moving:
         raise ValueError(
@@ -60,24 +67,37 @@ def simulate_global(
     world = build_world(scenario, spacing)
     model = world.model
     dt = DEFAULTS["dt"]
-    response = plan(
-        PlanRequest(
+    extra: dict = {}
+    if planner in TRAJOPT:
+        response, extra = plan_trajopt(
             scenario.robot,
             tuple(scenario.obstacles),
-            tuple(float(x) for x in scenario.q_start),
-            tuple(float(x) for x in scenario.q_goal),
+            scenario.q_start,
+            scenario.q_goal,
             planner,
-            time_budget,
-            resolution,
-            num_states,
+            time_budget=time_budget,
+            seed=seed,
         )
-    )
+    else:
+        response = plan(
+            PlanRequest(
+                scenario.robot,
+                tuple(scenario.obstacles),
+                tuple(float(x) for x in scenario.q_start),
+                tuple(float(x) for x in scenario.q_goal),
+                planner,
+                time_budget,
+                resolution,
+                num_states,
+            )
+        )
     info = {
         "global_planner": planner,
         "plan_status": response.status,
         "planning_time_s": response.planning_time,
         "validity_checks": response.checks,
         "checks_per_s": response.checks_per_s,
+        **extra,
     }
     loop = _Loop(scenario, world, dt)
     if response.path is None:

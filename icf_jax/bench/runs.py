@@ -1,0 +1,158 @@
+"""One benchmark run as a JSON-ready record, its failure cause, and a resumable log of records.
+
+Every suite (paper table, randomized, MotionBenchMaker) is a list of jobs ``(method, problem,
+seed)``; a job's record is :meth:`RunResult.summary` plus the seed, the wall time, the failure
+cause and a coarse end-effector path (for the figures). Records are appended to a JSON-lines
+file as they finish, so an interrupted suite resumes where it stopped; jobs can run in parallel
+worker processes (``jobs > 1``), each with its own JAX runtime.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import time
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from ..world.scenarios import Scenario
+
+CAUSES = ("success", "collision", "timeout", "stalled", "joint limit", "no global plan", "numerical")
+PATH_POINTS = 200  # end-effector path points kept per record
+
+
+def failure_cause(record: dict[str, Any]) -> str:
+    """One of :data:`CAUSES` for a run record.
+
+    ``no global plan``: a global planner alone found none, or an ICF run ended without success
+    and without a single solved plan; ``joint limit``: a stall or timeout at a joint limit.
+    """
+    if record["success"]:
+        return "success"
+    reason = record["reason"]
+    planner = record.get("planner") or {}
+    if reason.startswith("no global plan"):
+        return "no global plan"
+    if "plan_requests" in planner and not (planner.get("plan_results") or {}).get("solved"):
+        return "no global plan"
+    if reason in ("stalled", "timeout") and record.get("at_joint_limit"):
+        return "joint limit"
+    return reason if reason in CAUSES else "numerical"
+
+
+def run_method(
+    method: str, scenario: Scenario, seed: int = 0, budget: float = 0.5
+) -> dict[str, Any]:
+    """Simulate ``method`` on ``scenario`` in lockstep mode (global methods open loop, planning
+    ``budget`` [s]) and return its record."""
+    from ..planners.registry import GLOBAL_METHODS, METHODS, make_planner
+    from ..sim.open_loop import simulate_global
+    from ..sim.simulate import build_world, simulate
+
+    t0 = time.perf_counter()
+    if method in GLOBAL_METHODS:
+        result = simulate_global(scenario, method, time_budget=budget, seed=seed)
+    elif method in METHODS:
+        world = build_world(scenario)
+        planner = make_planner(method, world, scenario, seed=seed)
+        result = simulate(scenario, planner=planner, world=world)
+    else:
+        known = sorted(METHODS) + sorted(GLOBAL_METHODS)
+        raise ValueError(f"unknown method {method!r}; expected one of {known}")
+    record = result.summary()
+    ee = np.asarray(result.ee_pos)
+    keep = np.unique(np.linspace(0, len(ee) - 1, min(PATH_POINTS, len(ee))).astype(int))
+    record.update(
+        seed=seed,
+        wall_s=time.perf_counter() - t0,
+        ee_path=np.round(ee[keep], 4).tolist() if len(ee) else [],
+    )
+    record["cause"] = failure_cause(record)
+    return record
+
+
+class RunLog:
+    """A JSON-lines file of run records, keyed by ``(method, problem, seed)``."""
+
+    def __init__(self, path: str | os.PathLike[str]):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.records: list[dict[str, Any]] = []
+        if self.path.exists():
+            for n, line in enumerate(self.path.read_text().splitlines(), 1):
+                if not line.strip():
+                    continue
+                try:
+                    self.records.append(json.loads(line))
+                except json.JSONDecodeError as e:  # a run cut off mid-write: drop it, say so
+                    print(f"{self.path}:{n}: skipping a truncated record ({e.msg})")
+
+    @staticmethod
+    def key(record: dict[str, Any]) -> tuple[str, str, int]:
+        return record["method"], record["problem"], int(record["seed"])
+
+    def done(self) -> set[tuple[str, str, int]]:
+        return {self.key(r) for r in self.records}
+
+    def append(self, record: dict[str, Any]) -> None:
+        self.records.append(record)
+        with self.path.open("a") as f:
+            f.write(json.dumps(record) + "\n")
+
+
+Job = tuple[str, str, int]  # method, problem name, seed
+
+
+def _worker_init() -> None:
+    from ..runtime import configure_low_latency
+
+    configure_low_latency()
+
+
+def run_jobs(
+    jobs: Sequence[Job],
+    execute: Callable[[str, str, int], dict[str, Any]],
+    log: RunLog,
+    *,
+    workers: int = 1,
+    desc: str = "runs",
+    on_record: Callable[[dict[str, Any]], Iterable[Job]] | None = None,
+) -> None:
+    """Run ``jobs`` through ``execute(method, problem, seed)`` (a picklable module-level
+    function), appending each record to ``log`` as it finishes; ``on_record`` may return follow-up
+    jobs (e.g. another seed until enough successes). A progress bar shows the runs."""
+    pending = list(jobs)
+    bar = tqdm(total=len(pending), unit="run", desc=desc)
+
+    def finish(record: dict[str, Any]) -> None:
+        log.append(record)
+        bar.update(1)
+        bar.write(
+            f"{record['method']} {record['problem']} seed {record['seed']}: {record['cause']}"
+            f" ({record['duration']:.1f} s simulated, {record['wall_s']:.0f} s wall)"
+        )
+        more = list(on_record(record)) if on_record else []
+        bar.total += len(more)
+        bar.refresh()
+        pending.extend(more)
+
+    if workers <= 1:
+        while pending:
+            finish(execute(*pending.pop(0)))
+    else:
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init) as pool:
+            running = set()
+            while pending or running:
+                while pending and len(running) < workers:
+                    running.add(pool.submit(execute, *pending.pop(0)))
+                finished, running = wait(running, return_when=FIRST_COMPLETED)
+                for future in finished:
+                    finish(future.result())
+    bar.close()

@@ -1,0 +1,239 @@
+"""``icf bench random`` and ``icf bench mbm``: many problems, each method once per problem.
+
+The randomized suite draws problems from :func:`~icf_jax.world.generator.random_scenario` with
+seeds ``seed .. seed + n - 1``; the MotionBenchMaker suite reads scene/request pairs from a folder
+of problem families (``PATH/FAMILY/sceneNNNN.yaml``), the first ``per_family`` of each, with the
+MotionBenchMaker Panda. Each method runs once per problem (run seed 0) in lockstep mode; records
+go to ``runs.jsonl`` in the output folder as they finish (resumable). The report gives per method
+(and family) the success rate with its 95 % Wilson interval, the failure causes, and the means of
+path length and duration over the successes.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+import os
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .report import device_description, today
+from .runs import CAUSES, RunLog, run_jobs, run_method
+
+RANDOM_METHODS = ("apf", "cf", "cfp", "icf-prm")
+MBM_METHODS = ("apf", "cf", "cfp", "icf-rrtconnect", "rrtconnect")
+PANDA_MBM_URDF = "panda_mbm/panda_spherized.urdf"  # under the shared data folder
+
+
+def wilson(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """The Wilson score interval of a binomial proportion (95 % for the default z)."""
+    if n == 0:
+        return 0.0, 1.0
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def summarize(records: Sequence[dict[str, Any]], group: str = "method") -> list[dict[str, Any]]:
+    """Rows per ``group`` ("method" or "family/method"): rate, interval, causes, means."""
+    groups: dict[str, list[dict]] = {}
+    for r in records:
+        key = r["method"] if group == "method" else f"{r['family']}/{r['method']}"
+        groups.setdefault(key, []).append(r)
+    rows = []
+    for key, rs in sorted(groups.items()):
+        ok = [r for r in rs if r["success"]]
+        lo, hi = wilson(len(ok), len(rs))
+        causes = {c: sum(r["cause"] == c for r in rs) for c in CAUSES if c != "success"}
+        rows.append(
+            {
+                "group": key,
+                "runs": len(rs),
+                "successes": len(ok),
+                "success_rate": len(ok) / len(rs),
+                "ci95": [lo, hi],
+                "causes": causes,
+                "length_m": float(np.mean([r["path_length"] for r in ok])) if ok else None,
+                "duration_s": float(np.mean([r["duration"] for r in ok])) if ok else None,
+                "iteration_ms": float(np.median([r["iteration_ms_median"] for r in rs])),
+                "wall_s": float(sum(r["wall_s"] for r in rs)),
+            }
+        )
+    return rows
+
+
+def markdown(rows: Sequence[dict[str, Any]], what: str = "method") -> str:
+    causes = [c for c in CAUSES if c != "success"]
+    lines = [
+        f"| {what} | runs | success | 95 % CI | " + " | ".join(causes) + " | length [m] "
+        "| duration [s] | iteration [ms] |",
+        "|---|---:|---:|---|" + "---:|" * len(causes) + "---:|---:|---:|",
+    ]
+    for r in rows:
+        length = "-" if r["length_m"] is None else f"{r['length_m']:.2f}"
+        duration = "-" if r["duration_s"] is None else f"{r['duration_s']:.2f}"
+        lines.append(
+            f"| {r['group']} | {r['runs']} | {100 * r['success_rate']:.1f} % "
+            f"| {100 * r['ci95'][0]:.1f}-{100 * r['ci95'][1]:.1f} % | "
+            + " | ".join(str(r["causes"][c]) for c in causes)
+            + f" | {length} | {duration} | {r['iteration_ms']:.3f} |"
+        )
+    return "\n".join(lines)
+
+
+def _check_methods(methods: Sequence[str]) -> None:
+    from ..planners.registry import GLOBAL_METHODS, METHODS
+
+    bad = [m for m in methods if m not in METHODS and m not in GLOBAL_METHODS]
+    if bad:
+        raise ValueError(
+            f"unknown methods {bad}; expected some of {sorted(METHODS) + sorted(GLOBAL_METHODS)}"
+        )
+
+
+# -- randomized suite ---------------------------------------------------------------------------
+@functools.lru_cache(maxsize=8)
+def _random_scenario(seed: int, time_limit: float):
+    from ..world.generator import random_scenario
+
+    return random_scenario(seed, time_limit=time_limit)
+
+
+class _RandomJob:
+    def __init__(self, time_limit: float, budget: float):
+        self.time_limit, self.budget = time_limit, budget
+
+    def __call__(self, method: str, problem: str, seed: int) -> dict[str, Any]:
+        scenario = _random_scenario(int(problem.removeprefix("random")), self.time_limit)
+        record = run_method(method, scenario, seed, self.budget)
+        record.update(problem=problem, family="random")
+        return record
+
+
+def bench_random(
+    n: int,
+    seed: int = 0,
+    *,
+    methods: Sequence[str] = RANDOM_METHODS,
+    out: str | Path = "out/bench-random",
+    time_limit: float = 60.0,
+    budget: float = 0.5,
+    workers: int = 1,
+) -> dict[str, Any]:
+    """Run (or resume) the randomized suite and write ``random.md``/``random.json``."""
+    if n < 1:
+        raise ValueError(f"--n must be >= 1, got {n}")
+    _check_methods(methods)
+    out = Path(out)
+    log = RunLog(out / "runs.jsonl")
+    done = log.done()
+    problems = [f"random{seed + i}" for i in range(n)]
+    # problem-major order: with several workers, the methods of one problem run side by side
+    jobs = [(m, p, 0) for p in problems for m in methods if (m, p, 0) not in done]
+    t0 = time.perf_counter()
+    run_jobs(jobs, _RandomJob(time_limit, budget), log, workers=workers, desc="bench random")
+    records = [r for r in log.records if r["problem"] in problems and r["method"] in methods]
+    rows = summarize(records)
+    report = {
+        "command": f"icf bench random --n {n} --seed {seed} --methods {' '.join(methods)} "
+        f"--time-limit {time_limit} --jobs {workers}",
+        "device": device_description(),
+        "date": today(),
+        "wall_s_this_call": time.perf_counter() - t0,
+        "wall_s_runs": float(sum(r["wall_s"] for r in records)),
+        "rows": rows,
+    }
+    (out / "random.md").write_text(markdown(rows) + "\n")
+    (out / "random.json").write_text(json.dumps(report, indent=1) + "\n")
+    return report
+
+
+# -- MotionBenchMaker suite ---------------------------------------------------------------------
+@functools.lru_cache(maxsize=1)
+def _mbm_robot(urdf: str):
+    from ..robot.model import mbm_panda
+
+    return mbm_panda(urdf)
+
+
+class _MBMJob:
+    def __init__(self, root: str, urdf: str, budget: float):
+        self.root, self.urdf, self.budget = root, urdf, budget
+
+    def __call__(self, method: str, problem: str, seed: int) -> dict[str, Any]:
+        from ..world.mbm import load_mbm_problem
+
+        family, number = problem.split("/")
+        folder = Path(self.root) / family
+        scene = folder / f"{number}.yaml"
+        request = folder / f"{number.replace('scene', 'request', 1)}.yaml"
+        scenario = load_mbm_problem(scene, request, _mbm_robot(self.urdf))
+        record = run_method(method, scenario, seed, self.budget)
+        record.update(problem=problem, family=family)
+        return record
+
+
+def default_mbm_urdf(problems: str | os.PathLike[str]) -> Path:
+    """``../panda_mbm/panda_spherized.urdf`` beside a ``.../mbm/problems`` folder."""
+    return Path(problems).resolve().parents[1] / PANDA_MBM_URDF
+
+
+def bench_mbm(
+    path: str | os.PathLike[str],
+    *,
+    methods: Sequence[str] = MBM_METHODS,
+    per_family: int = 10,
+    urdf: str | os.PathLike[str] | None = None,
+    out: str | Path = "out/bench-mbm",
+    budget: float = 0.5,
+    workers: int = 1,
+) -> dict[str, Any]:
+    """Run (or resume) the MotionBenchMaker suite and write ``mbm.md``/``mbm.json``."""
+    from ..world.mbm import MBMError, mbm_problem_files
+
+    _check_methods(methods)
+    if per_family < 1:
+        raise ValueError(f"--per-family must be >= 1, got {per_family}")
+    root = Path(path)
+    if not root.is_dir():
+        raise MBMError(f"{root}: not a folder of MotionBenchMaker problem families")
+    families = sorted(d for d in root.iterdir() if d.is_dir() and any(d.glob("scene*.yaml")))
+    if not families:
+        raise MBMError(f"{root}: no family folders with sceneNNNN.yaml files")
+    urdf = Path(urdf) if urdf else default_mbm_urdf(root)
+    if not urdf.exists():
+        raise MBMError(f"robot URDF {urdf} not found; pass --urdf")
+    problems = [
+        f"{fam.name}/{scene.stem}"
+        for fam in families
+        for scene, _ in mbm_problem_files(fam)[:per_family]
+    ]
+    out = Path(out)
+    log = RunLog(out / "runs.jsonl")
+    done = log.done()
+    jobs = [(m, p, 0) for p in problems for m in methods if (m, p, 0) not in done]
+    t0 = time.perf_counter()
+    run_jobs(jobs, _MBMJob(str(root), str(urdf), budget), log, workers=workers, desc="bench mbm")
+    records = [r for r in log.records if r["problem"] in problems and r["method"] in methods]
+    rows = summarize(records, group="family")
+    report = {
+        "command": f"icf bench mbm {path} --per-family {per_family} --methods "
+        f"{' '.join(methods)} --jobs {workers}",
+        "device": device_description(),
+        "date": today(),
+        "wall_s_this_call": time.perf_counter() - t0,
+        "wall_s_runs": float(sum(r["wall_s"] for r in records)),
+        "families": [f.name for f in families],
+        "rows": rows,
+        "overall": summarize(records),
+    }
+    text = markdown(rows, "family/method") + "\n\n" + markdown(report["overall"]) + "\n"
+    (out / "mbm.md").write_text(text)
+    (out / "mbm.json").write_text(json.dumps(report, indent=1) + "\n")
+    return report

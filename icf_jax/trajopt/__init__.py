@@ -1,0 +1,1 @@
+"""Trajectory optimisation baselines: STOMP and CHOMP (optax) on one shared cost."""
