@@ -23,7 +23,9 @@ from tqdm import tqdm
 
 from ..world.scenarios import Scenario
 
-CAUSES = ("success", "collision", "timeout", "stalled", "joint limit", "no global plan", "numerical")
+CAUSES = (
+    "success", "collision", "timeout", "stalled", "joint limit", "no global plan", "numerical",
+)  # fmt: skip
 PATH_POINTS = 200  # end-effector path points kept per record
 
 

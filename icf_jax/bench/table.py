@@ -158,9 +158,7 @@ def markdown(rows: Sequence[dict]) -> str:
         star = "*" if row["iteration_is_planning"] else ""
         ends = ", ".join(f"{k} {v}" for k, v in sorted(row["causes"].items()))
         p = row["paper"]
-        paper = (
-            f"{_fmt(p[0])} | {_fmt(p[1])} | {p[2]} | {p[3]}" if p else "not in the paper | | |"
-        )
+        paper = f"{_fmt(p[0])} | {_fmt(p[1])} | {p[2]} | {p[3]}" if p else "not in the paper | | |"
         lines.append(
             f"| {row['scenario']} | {row['method']} | {_fmt(row['length_m'])} "
             f"| {_fmt(row['duration_s'])} | {_success(row)} | {row['iteration_ms']:.3f}{star} "

@@ -1,4 +1,4 @@
-"""The trajectory cost shared by STOMP and CHOMP: obstacle cost of the robot's spheres and smoothness.
+"""The trajectory cost shared by STOMP and CHOMP: sphere obstacle cost and smoothness.
 
 A trajectory is ``T`` interior waypoints in joint space between a fixed start and goal. The
 obstacle cost follows Kalakrishnan et al. 2011 (STOMP, eq. 13): per waypoint and collision sphere
