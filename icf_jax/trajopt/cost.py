@@ -71,16 +71,14 @@ def full_path(problem: TrajectoryProblem, theta: Float[Array, "T n"]) -> Float[A
 
 
 def finite_difference_matrix(num_waypoints: int) -> np.ndarray:
-    """``A`` ((T+2) x T): second differences of the interior waypoints over the full path.
+    """``A`` (T x T): second differences at the interior points, from the interior waypoints.
 
-    ``(A theta)_i + boundary`` is the acceleration at path point ``i``; ``R = A^T A`` is the
-    smoothness metric STOMP samples its noise from (covariance ``R^-1``).
+    The acceleration at interior point ``i`` is ``(A theta)_i`` plus the fixed start/goal terms;
+    ``R = A^T A`` is the smoothness metric STOMP samples its noise from (covariance ``R^-1``).
     """
     t = num_waypoints
-    full = np.zeros((t + 2, t + 4))
-    for i in range(t + 2):
-        full[i, i : i + 3] = (1.0, -2.0, 1.0)
-    return full[:, 2:-2]
+    a = -2.0 * np.eye(t) + np.eye(t, k=1) + np.eye(t, k=-1)
+    return a
 
 
 def obstacle_costs(

@@ -1,0 +1,103 @@
+"""The benchmark suites, small: report structure and values against the run records."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+from conftest import SHARED, run_icf
+
+from icf_jax.bench.runs import RunLog, failure_cause
+from icf_jax.bench.suite import bench_mbm, bench_random, wilson
+from icf_jax.bench.table import PAPER, bench_table
+
+
+def test_wilson_interval_matches_the_textbook_values():
+    lo, hi = wilson(8, 10)  # Wilson 95 % for 8/10: 0.490-0.943
+    assert abs(lo - 0.4902) < 5e-4 and abs(hi - 0.9433) < 5e-4
+    assert wilson(0, 5)[0] == 0.0 and wilson(5, 5)[1] == 1.0
+
+
+def test_failure_causes():
+    base = {"success": False, "at_joint_limit": False, "planner": {}}
+    assert failure_cause({**base, "success": True, "reason": "success"}) == "success"
+    assert failure_cause({**base, "reason": "collision"}) == "collision"
+    assert failure_cause({**base, "reason": "stalled", "at_joint_limit": True}) == "joint limit"
+    assert failure_cause({**base, "reason": "no global plan (no path)"}) == "no global plan"
+    icf = {"plan_requests": 4, "plan_results": {"no path": 4}}
+    assert failure_cause({**base, "reason": "timeout", "planner": icf}) == "no global plan"
+
+
+def test_table_small(tmp_path):
+    report = bench_table(
+        tmp_path, methods=("apf", "stomp"), scenarios=("static1",), successes=2, max_attempts=3
+    )
+    rows = {r["method"]: r for r in report["rows"]}
+    log = RunLog(tmp_path / "runs.jsonl")
+    assert rows["apf"]["runs"] == 1  # deterministic: once
+    stomp = [r for r in log.records if r["method"] == "stomp"]
+    wins = sum(r["success"] for r in stomp)
+    # until 2 successes, at most 3 attempts: 2 runs exactly when the first two succeeded
+    assert 2 <= len(stomp) <= 3 and rows["stomp"]["successes"] == wins
+    assert (len(stomp) == 2) == (stomp[0]["success"] and stomp[1]["success"])
+    assert rows["stomp"]["iteration_is_planning"] and not rows["apf"]["iteration_is_planning"]
+    ok = [r for r in stomp if r["success"]]
+    assert rows["stomp"]["length_m"] == pytest.approx(np.mean([r["path_length"] for r in ok]))
+    for r in log.records:  # success means the goal was reached without a collision
+        assert r["success"] == (r["cause"] == "success")
+        if r["success"]:
+            assert r["min_clearance"] > 0 and r["final_position_error"] <= 0.01
+    assert rows["apf"]["paper"] == PAPER[("static1", "apf")]
+    md = (tmp_path / "table.md").read_text()
+    assert "| static1 | apf |" in md and "1.65 | 17.81 | True | 0.020" in md
+    with open(tmp_path / "table.csv") as f:
+        assert [r["method"] for r in csv.DictReader(f)] == ["apf", "stomp"]
+    assert json.loads((tmp_path / "table.json").read_text())["rows"][0]["method"] == "apf"
+    assert (tmp_path / "paths.png").stat().st_size > 10_000
+    # resumable: a second call runs nothing new
+    again = bench_table(
+        tmp_path,
+        methods=("apf", "stomp"),
+        scenarios=("static1",),
+        successes=2,
+        max_attempts=3,
+        figure=False,
+    )
+    assert len(RunLog(tmp_path / "runs.jsonl").records) == len(log.records)
+    assert again["rows"] == report["rows"]
+
+
+def test_random_suite_never_reports_success_without_time_to_move(tmp_path):
+    # 0.3 s is too short to reach any generated goal (>= 0.3 m away at <= 0.25 m/s)
+    report = bench_random(2, seed=5, methods=("apf",), out=tmp_path, time_limit=0.3)
+    (row,) = report["rows"]
+    assert row["runs"] == 2 and row["successes"] == 0 and row["success_rate"] == 0.0
+    assert row["causes"]["timeout"] == 2
+    assert row["ci95"] == pytest.approx(list(wilson(0, 2)))
+    assert "| apf | 2 | 0.0 % |" in (tmp_path / "random.md").read_text()
+
+
+def test_mbm_suite_one_problem_per_family(tmp_path):
+    problems = SHARED / "data" / "mbm" / "problems"
+    report = bench_mbm(problems, methods=("rrtconnect",), per_family=1, out=tmp_path)
+    families = {r["group"].split("/")[0] for r in report["rows"]}
+    assert families == {"bookshelf_small_panda", "box_panda", "table_pick_panda"}
+    log = RunLog(tmp_path / "runs.jsonl")
+    assert sorted(r["problem"] for r in log.records) == [
+        "bookshelf_small_panda/scene0001",
+        "box_panda/scene0001",
+        "table_pick_panda/scene0001",
+    ]
+    assert report["overall"][0]["runs"] == 3
+    assert report["overall"][0]["successes"] == sum(r["success"] for r in log.records)
+
+
+def test_cli_bench_errors(tmp_path):
+    bad = run_icf("bench", "random", "--n", "0", "--out", str(tmp_path))
+    assert bad.returncode == 2 and "--n must be >= 1, got 0" in bad.stderr
+    bad = run_icf("bench", "table", "--methods", "nope", "--out", str(tmp_path))
+    assert bad.returncode == 2 and "unknown method 'nope'" in bad.stderr
+    bad = run_icf("bench", "mbm", str(tmp_path / "missing"), "--out", str(tmp_path))
+    assert bad.returncode == 2 and "not a folder" in bad.stderr
