@@ -236,7 +236,12 @@ def _viz(args: argparse.Namespace) -> int:
     from .viz.app import Viewer
 
     viewer = Viewer(
-        args.scenario, args.method, host=args.host, port=args.port, playing=not args.paused
+        args.scenario,
+        args.method,
+        host=args.host,
+        port=args.port,
+        playing=not args.paused,
+        urdf=args.urdf,
     )
     print(f"icf viz: http://{args.host}:{viewer.port} ({args.scenario}, {args.method})", flush=True)
     if args.record:
@@ -303,6 +308,28 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _replay(args: argparse.Namespace) -> int:
+    if not 0 < args.port < 65536:
+        raise ValueError(f"--port must be in 1..65535, got {args.port}")
+    from .viz.replay import RunReplay, load_run
+
+    run = load_run(args.folder)
+    replay = RunReplay(run, host=args.host, port=args.port, urdf=args.urdf)
+    print(
+        f"icf replay: http://{args.host}:{replay.port} ({run['scenario']}, {run['method']}, "
+        f"{run['t'][-1]:.1f} s)",
+        flush=True,
+    )
+    if args.record:
+        print(f"recording written: {replay.record(args.record)}", flush=True)
+    try:
+        while True:
+            time.sleep(1.0)
+    except KeyboardInterrupt:
+        replay.stop()
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="icf", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -348,7 +375,17 @@ def build_parser() -> argparse.ArgumentParser:
     viz.add_argument("--paused", action="store_true", help="start paused")
     viz.add_argument("--record", help="first write a .viser recording of --seconds to this file")
     viz.add_argument("--seconds", type=float, default=5.0, help="length of --record [s]")
+    viz.add_argument(
+        "--urdf", help="show this URDF's visual meshes (same arm), e.g. .../panda_mbm/panda.urdf"
+    )
     viz.set_defaults(func=_viz)
+    replay = sub.add_parser("replay", help="show a recorded run (an `icf run --out` folder)")
+    replay.add_argument("folder", help="folder with result.json and trajectory.npz")
+    replay.add_argument("--host", default="127.0.0.1")
+    replay.add_argument("--port", type=int, default=8080)
+    replay.add_argument("--urdf", help="show this URDF's visual meshes (same arm)")
+    replay.add_argument("--record", help="write the whole run as a .viser recording first")
+    replay.set_defaults(func=_replay)
     bench = sub.add_parser("bench", help="benchmark suites: table, random, mbm")
     suites = bench.add_subparsers(dest="suite", required=True)
     table = suites.add_parser("table", help="the paper's comparison table on the five scenarios")

@@ -37,7 +37,7 @@ def _free_port() -> int:
 class _Viz:
     """`icf viz` in a subprocess; its stdout lines arrive in a queue."""
 
-    def __init__(self, scenario: str, method: str, port: int):
+    def __init__(self, scenario: str, method: str, port: int, *extra: str):
         self.proc = subprocess.Popen(
             [
                 sys.executable,
@@ -49,6 +49,7 @@ class _Viz:
                 method,
                 "--port",
                 str(port),
+                *extra,
             ],
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
@@ -118,14 +119,19 @@ def _screenshot(driver, name: str, tmp_path: Path) -> np.ndarray:
 
 
 @needs_chromium
-@pytest.mark.parametrize(("scenario", "method"), [("static2", "icf-prm"), ("dynamic2", "cfp")])
-def test_viewer_in_headless_chromium(scenario, method, tmp_path):
+@pytest.mark.parametrize(
+    ("scenario", "method", "urdf"), [("static2", "icf-prm", True), ("dynamic2", "cfp", False)]
+)
+def test_viewer_in_headless_chromium(scenario, method, urdf, tmp_path):
     from selenium.webdriver.common.by import By
     from selenium.webdriver.support import expected_conditions as ec
     from selenium.webdriver.support.ui import WebDriverWait
 
+    from conftest import SHARED
+
     port = _free_port()
-    viz = _Viz(scenario, method, port)
+    extra = ("--urdf", str(SHARED / "data" / "panda_mbm" / "panda.urdf")) if urdf else ()
+    viz = _Viz(scenario, method, port, *extra)
     driver = None
     try:
         viz.wait_for(f"icf viz: http://127.0.0.1:{port}")
@@ -137,7 +143,7 @@ def test_viewer_in_headless_chromium(scenario, method, tmp_path):
             ec.presence_of_element_located((By.XPATH, "//button[.//text()='Pause']"))
         )
         time.sleep(4)  # let three.js draw a few frames
-        img = _screenshot(driver, f"viz_{scenario}_{method}", tmp_path)
+        img = _screenshot(driver, f"viz_{scenario}_{method}{'_urdf' if urdf else ''}", tmp_path)
         assert img.std() > 10, "the page is blank"
         near_cloud = np.all(np.abs(img - CLOUD_COLOR) < 40, axis=-1)
         assert near_cloud.sum() > 200, "the point cloud's colour is not on screen"
@@ -197,3 +203,122 @@ def test_agent_paths_are_updated_over_the_websocket():
     for segments in counts:  # one node for all agents: horizon segments per active agent
         assert segments % horizon == 0 and segments // horizon in drawn | {0}
         assert segments // horizon <= 6
+
+
+def test_scene_helpers_draw_exact_segments():
+    from icf_jax.viz.scene import arrow_segments, polyline_segments
+
+    paths = np.arange(2 * 4 * 3, dtype=float).reshape(2, 4, 3)
+    seg = polyline_segments(paths)
+    assert seg.shape == (6, 2, 3)
+    np.testing.assert_array_equal(seg[4], paths[1, 1:3])
+    o = np.array([[0.1, 0.2, 0.3], [0.0, 0.0, 0.5]])
+    v = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
+    arrows = arrow_segments(o, v, 0.1)  # shafts, then two head strokes per arrow
+    assert arrows.shape == (6, 2, 3)
+    np.testing.assert_allclose(arrows[:2, 0], o, atol=1e-7)
+    np.testing.assert_allclose(arrows[:2, 1], o + 0.1 * v, atol=1e-7)
+    for k in (2, 3, 4, 5):  # head strokes start at the tip and point back along -v
+        i = k % 2
+        np.testing.assert_allclose(arrows[k, 0], o[i] + 0.1 * v[i], atol=1e-7)
+        assert np.dot(arrows[k, 1] - arrows[k, 0], v[i]) < 0
+
+
+def test_urdf_meshes_follow_the_model_frames():
+    import mujoco
+    import viser
+    from conftest import SHARED
+
+    from icf_jax.robot.model import panda_mjmodel
+    from icf_jax.sim.simulate import build_world
+    from icf_jax.viz.scene import SceneLayers, load_urdf_meshes
+    from icf_jax.world.scenarios import load_scenario
+
+    urdf = load_urdf_meshes(SHARED / "data" / "panda_mbm" / "panda.urdf")
+    assert len(urdf.scene.geometry) >= 8  # visual meshes loaded (package:// resolved)
+    sc = load_scenario("static1")
+    server = viser.ViserServer(port=_free_port(), verbose=False)
+    try:
+        layers = SceneLayers(server, sc, build_world(sc), urdf)
+        mj = panda_mjmodel()
+        data = mujoco.MjData(mj)
+        rng = np.random.default_rng(0)
+        for _ in range(3):
+            q = rng.uniform(mj.jnt_range[:7, 0], mj.jnt_range[:7, 1])
+            layers.show_robot(q)
+            data.qpos[:7] = q
+            mujoco.mj_kinematics(mj, data)
+            for i in range(1, 8):
+                pose = urdf.get_transform(f"panda_link{i}")
+                body = data.body(f"link{i}")
+                np.testing.assert_allclose(pose[:3, 3], body.xpos, atol=1e-6)
+                np.testing.assert_allclose(pose[:3, :3], body.xmat.reshape(3, 3), atol=1e-6)
+    finally:
+        server.stop()
+    with pytest.raises(FileNotFoundError, match="nope.urdf"):
+        load_urdf_meshes("nope.urdf")
+
+
+def test_replay_shows_the_recorded_state(tmp_path):
+    from icf_jax.global_planning.validity import SphereValidity
+    from icf_jax.planners.registry import make_planner
+    from icf_jax.sim.simulate import build_world, simulate
+    from icf_jax.viz.replay import RunReplay, load_run
+    from icf_jax.world.scenarios import load_scenario
+
+    sc = load_scenario("dynamic1")
+    world = build_world(sc)
+    result = simulate(sc, planner=make_planner("apf", world, sc), world=world)
+    result.save(tmp_path / "run")
+    run = load_run(tmp_path / "run")
+    np.testing.assert_array_equal(run["q"], result.q)
+    replay = RunReplay(run, port=_free_port())
+    try:
+        checker = SphereValidity(sc.robot, sc.obstacles)
+        for t in (0.0, 1.234, float(result.t[-1])):
+            replay.show(t)
+            i = replay.shown
+            assert result.t[i] <= t + 1e-9 and (i + 1 == len(result.t) or result.t[i + 1] > t)
+            drawn = np.asarray(replay.layers.robot.batched_positions)
+            centres = checker.sphere_centres(result.q[i])
+            # every drawn sphere sits on a MuJoCo sphere centre
+            d = np.linalg.norm(drawn[:, None] - centres[None], axis=-1).min(axis=1)
+            assert d.max() < 1e-5
+            moving = [k for k, ob in enumerate(sc.obstacles) if ob.motion.kind != "static"]
+            k = moving[0]
+            np.testing.assert_allclose(
+                replay.layers.obstacles[k].position,
+                sc.obstacles[k].position_at(result.t[i]),
+                atol=1e-5,
+            )
+        path = replay.record(tmp_path / "replay.viser", rate=5.0)
+        assert path.stat().st_size > 10_000
+    finally:
+        replay.stop()
+    with pytest.raises(FileNotFoundError, match="not an `icf run --out` folder"):
+        load_run(tmp_path)
+
+
+def test_show_agents_draws_the_batch_and_its_field_vectors():
+    from icf_jax.viz.replay import show_agents
+
+    rng = np.random.default_rng(0)
+    paths = np.cumsum(rng.normal(scale=0.01, size=(5, 11, 3)), axis=1) + [0.4, 0.0, 0.4]
+    cost = np.array([3.0, 1.0, np.inf, 2.0, 5.0])
+    field = np.zeros((5, 2, 3))  # end effector + 4 control points, 2 obstacles
+    field[0, 0] = (0.0, 0.0, 1.0)
+    field[3, 1] = (0.0, 1.0, 0.0)
+    server = show_agents("static1", paths, cost, field=field, port=_free_port())
+    try:
+        get = server.scene.get_handle_by_name
+        agents = np.asarray(get("/agents/paths").points)
+        best = np.asarray(get("/agents/best").points)
+        assert agents.shape == (5 * 10, 2, 3)
+        np.testing.assert_allclose(best[:, 0], paths[1, :-1], atol=1e-6)  # the cheapest: 1
+        arrows = np.asarray(get("/fields").points)
+        assert arrows.shape == (2 * 3, 2, 3)  # two non-zero vectors, shaft + two head strokes
+        np.testing.assert_allclose(arrows[0, 1] - arrows[0, 0], [0, 0, 0.08], atol=1e-6)
+    finally:
+        server.stop()
+    with pytest.raises(ValueError, match=r"ee_paths must be \(agents, T >= 2, 3\)"):
+        show_agents("static1", paths[:, :1])

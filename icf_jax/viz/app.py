@@ -18,36 +18,18 @@ import threading
 import time
 from collections import deque
 from pathlib import Path
-from typing import Any
 
-import jax
-import jax.numpy as jnp
 import numpy as np
-import trimesh
 import viser
 import viser.uplot
-from scipy.spatial.transform import Rotation
 
 from ..agents.pool import PoolConfig
 from ..planners.registry import METHODS, make_planner
-from ..robot.kinematics import forward_kinematics
 from ..sim.simulate import LockstepRun, build_world, start_lockstep
-from ..world.cloud import cloud_at
-from ..world.primitives import obstacle_states
 from ..world.scenarios import SCENARIOS, load_scenario
+from .scene import HIDDEN_BY_DEFAULT, LAYERS, SceneLayers, load_urdf_meshes
 
 TRACE_POINTS = 2000
-CLOUD_COLOR = (30, 144, 255)
-LAYERS = ("robot", "control points", "obstacles", "cloud", "goal", "trace", "agents", "plan")
-
-
-def _cost_colors(cost: np.ndarray) -> np.ndarray:
-    """Green (cheapest) to grey (most expensive) per agent, uint8 RGB."""
-    finite = np.isfinite(cost)
-    c = np.where(finite, cost, np.nan)
-    lo, hi = (np.nanmin(c), np.nanmax(c)) if finite.any() else (0.0, 1.0)
-    s = np.clip((np.nan_to_num(c, nan=hi) - lo) / max(hi - lo, 1e-9), 0, 1)[:, None]
-    return ((1 - s) * np.array([40, 200, 80]) + s * np.array([170, 170, 170])).astype(np.uint8)
 
 
 class Viewer:
@@ -64,7 +46,10 @@ class Viewer:
         playing: bool = True,
         agents: int = 12,
         repeat: bool = False,
+        urdf: str | Path | None = None,
     ):
+        # visual meshes of a URDF of the same arm (loaded once; yourdfpy + viser's URDF support)
+        self.urdf = None if urdf is None else load_urdf_meshes(urdf)
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.port = self.server.get_port()
         self.rate = rate
@@ -100,7 +85,11 @@ class Viewer:
         self.g_v_max = gui.add_slider("v_max", 0.05, 0.6, 0.05, 0.3)
         self.g_agents = gui.add_slider("agents", 2, 32, 1, agents)
         with gui.add_folder("layers"):
-            self.g_layers = {name: gui.add_checkbox(name, True) for name in LAYERS}
+            self.g_layers = {
+                name: gui.add_checkbox(name, name not in HIDDEN_BY_DEFAULT)
+                for name in LAYERS
+                if name != "robot meshes" or self.urdf is not None
+            }
         self.g_metrics = gui.add_markdown("starting ...")
         self.g_plot = gui.add_uplot(
             data=(np.zeros(1), np.zeros(1)),
@@ -142,8 +131,7 @@ class Viewer:
             @box.on_update
             def _(event, name=name) -> None:
                 self._event(f"layer {name} {event.target.value}")
-                for node in self.layer_nodes.get(name, []):
-                    node.visible = bool(event.target.value)
+                self.layers.set_visible(name, bool(event.target.value))
 
     # -- run and scene --------------------------------------------------------------------------
     def reset(self, scenario: str, method: str) -> None:
@@ -168,146 +156,33 @@ class Viewer:
             self._draw()
 
     def _build_scene(self) -> None:
-        scene, world, sc = self.server.scene, self.world, self.scenario
-        scene.reset()
-        scene.set_up_direction("+z")
-        cam = self.server.initial_camera
-        cam.position = (1.5, -1.3, 1.1)
-        cam.look_at = (0.35, 0.0, 0.35)
-        cam.up = (0.0, 0.0, 1.0)
-        scene.add_grid("/grid", width=2.0, height=2.0, cell_size=0.1)
-        model = world.model
-        ico = trimesh.creation.icosphere(subdivisions=2)
-        n_sph = model.num_spheres
-        robot = scene.add_batched_meshes_simple(
-            "/robot/spheres",
-            ico.vertices.astype(np.float32),
-            ico.faces.astype(np.uint32),
-            batched_wxyzs=np.tile([1.0, 0, 0, 0], (n_sph, 1)),
-            batched_positions=np.zeros((n_sph, 3)),
-            batched_scales=np.asarray(model.sphere_radius, dtype=np.float32),
-            batched_colors=(235, 235, 240),
-        )
-        cps = scene.add_point_cloud(
-            "/robot/control_points",
-            np.zeros((1 + model.num_cps, 3), np.float32),
-            (250, 120, 20),
-            point_size=0.03,
-            point_shape="circle",
-        )
-        obstacles: list[Any] = []
-        for i, ob in enumerate(sc.obstacles):
-            color = (200, 70, 60)
-            node: Any
-            if ob.shape == "box":
-                node = scene.add_box(
-                    f"/obstacles/{i}", color, dimensions=2 * np.asarray(ob.size), opacity=0.5
-                )
-            elif ob.shape == "sphere":
-                node = scene.add_icosphere(f"/obstacles/{i}", ob.size[0], color, opacity=0.5)
-            else:
-                node = scene.add_cylinder(
-                    f"/obstacles/{i}", ob.size[0], 2 * ob.size[1], color, opacity=0.5
-                )
-            node.wxyz = np.asarray(ob.quat)
-            obstacles.append(node)
-        n_pts = int(world.template.valid.shape[0])
-        cloud = scene.add_point_cloud(
-            "/cloud",
-            np.zeros((n_pts, 3), np.float32),
-            CLOUD_COLOR,
-            point_size=0.012,
-            point_shading="flat",
-        )
-        goal = scene.add_frame(
-            "/goal",
-            wxyz=_rot_to_wxyz(np.asarray(sc.goal_rot)),
-            position=np.asarray(sc.goal_pos),
-            axes_length=0.1,
-            axes_radius=0.005,
-        )
-
-        def lines(name: str, color: tuple[int, int, int], width: float):
-            # one node per layer, created empty and updated in place (pixels wide)
-            empty = np.zeros((1, 2, 3))
-            return scene.add_line_segments(
-                name, empty, color, thickness=width, thickness_units="screen"
-            )
-
-        trace = lines("/trace", (250, 200, 0), 3)
-        agents = lines("/agents/paths", (40, 200, 80), 2)  # every agent's prediction
-        best = lines("/agents/best", (230, 30, 30), 5)
-        plan = lines("/plan", (150, 80, 220), 2)
-        self.nodes: dict[str, Any] = dict(
-            robot=robot,
-            cps=cps,
-            obstacles=obstacles,
-            cloud=cloud,
-            trace=trace,
-            agents=agents,
-            best=best,
-            plan=plan,
-        )
-        self.layer_nodes: dict[str, list[Any]] = {
-            "robot": [robot],
-            "control points": [cps],
-            "obstacles": obstacles,
-            "cloud": [cloud],
-            "goal": [goal],
-            "trace": [trace],
-            "agents": [agents, best],
-            "plan": [plan],
-        }
+        self.layers = SceneLayers(self.server, self.scenario, self.world, self.urdf)
         for name, box in self.g_layers.items():
-            for node in self.layer_nodes[name]:
-                node.visible = bool(box.value)
-        self._fk = jax.jit(lambda q: forward_kinematics(model, q))
-        self._cloud = jax.jit(lambda t: cloud_at(world.template, world.obstacles, t))
-        self._obstacles = jax.jit(lambda t: obstacle_states(world.obstacles, t)[0])
+            self.layers.set_visible(name, bool(box.value))
 
     def _draw(self) -> None:
         """Move every node to the run's current state (in place, no new nodes)."""
-        run, n = self.run, self.nodes
+        run, layers = self.run, self.layers
         state = run.state
-        t = jnp.asarray(state.t)
-        kin = self._fk(state.q)
-        ee = np.asarray(kin.ee_pos, np.float32)
-        n["robot"].batched_positions = np.asarray(kin.sphere_pos, np.float32)
-        n["cps"].points = np.concatenate([ee[None], np.asarray(kin.cp_pos, np.float32)])
-        pos = np.asarray(self._obstacles(t))
-        for i, node in enumerate(n["obstacles"]):
-            node.position = pos[i]
-        cloud = self._cloud(t)
-        pts = np.array(cloud.points, np.float32)
-        valid = np.asarray(cloud.valid)
-        if valid.any():  # padding rows drawn on top of a real point (fixed node size)
-            pts[~valid] = pts[valid][0]
-        n["cloud"].points = pts
+        ee = layers.show_robot(state.q)
+        layers.show_world(float(state.t))
         self.trace.append(ee)
-        if len(self.trace) > 1:
-            tr = np.asarray(self.trace)
-            n["trace"].points = np.stack([tr[:-1], tr[1:]], axis=1)
+        layers.show_trace(np.asarray(self.trace))
         info = run.decision.info
         ev = info.get("evaluation")
         if ev is not None:
-            paths = ev.ee_pos[ev.active]  # (agents, horizon + 1, 3)
-            seg = np.stack([paths[:, :-1], paths[:, 1:]], axis=2).reshape(-1, 2, 3)
-            colors = np.repeat(_cost_colors(ev.cost[ev.active]), paths.shape[1] - 1, axis=0)
-            n["agents"].points = seg.astype(np.float32)
-            n["agents"].colors = np.repeat(colors[:, None], 2, axis=1)
-            b = ev.ee_pos[info["best"]]
-            n["best"].points = np.stack([b[:-1], b[1:]], axis=1).astype(np.float32)
+            active = np.flatnonzero(ev.active)
+            best = int(np.flatnonzero(active == info["best"])[0])
+            layers.show_agents(ev.ee_pos[active], ev.cost[active], best, ev.cp_pos[active])
             self.best_costs.append((float(state.t), float(info["best_cost"])))
-            self.agent_counts.append(len(paths))
+            self.agent_counts.append(len(active))
             if not self.announced:  # for scripts and tests waiting for a complete scene
                 self.announced = True
-                print(f"viz: frame with robot, cloud and {len(paths)} agent paths", flush=True)
+                print(f"viz: frame with robot, cloud and {len(active)} agent paths", flush=True)
+        layers.show_fields(np.asarray(run.decision.params.field))
         latest = getattr(run.planner, "latest", None)
         if latest is not None:
-            cp = np.asarray(latest.cp_paths)  # (t, k1, 3)
-            n["plan"].points = (
-                np.stack([cp[:-1], cp[1:]], axis=2).reshape(-1, 2, 3).astype(np.float32)
-            )
+            layers.show_plan(np.asarray(latest.cp_paths))
         self._metrics(ev, info)
         self.frames += 1
 
@@ -378,8 +253,3 @@ class Viewer:
         self.thread.join(timeout=5)
         self.run.planner.close()
         self.server.stop()
-
-
-def _rot_to_wxyz(r: np.ndarray) -> np.ndarray:
-    x, y, z, w = Rotation.from_matrix(r).as_quat()
-    return np.array([w, x, y, z])
