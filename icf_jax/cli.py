@@ -275,9 +275,9 @@ def _bench(args: argparse.Namespace) -> int:
             budget=args.budget,
             workers=args.jobs,
         )
-        from .bench.table import markdown
+        from .bench.table import markdown as table_markdown
 
-        print(markdown(report["rows"]))
+        print(table_markdown(report["rows"]))
     elif args.suite == "random":
         from .bench.suite import RANDOM_METHODS, bench_random, markdown
 

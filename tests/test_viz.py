@@ -123,11 +123,10 @@ def _screenshot(driver, name: str, tmp_path: Path) -> np.ndarray:
     ("scenario", "method", "urdf"), [("static2", "icf-prm", True), ("dynamic2", "cfp", False)]
 )
 def test_viewer_in_headless_chromium(scenario, method, urdf, tmp_path):
+    from conftest import SHARED
     from selenium.webdriver.common.by import By
     from selenium.webdriver.support import expected_conditions as ec
     from selenium.webdriver.support.ui import WebDriverWait
-
-    from conftest import SHARED
 
     port = _free_port()
     extra = ("--urdf", str(SHARED / "data" / "panda_mbm" / "panda.urdf")) if urdf else ()
@@ -291,6 +290,10 @@ def test_replay_shows_the_recorded_state(tmp_path):
                 sc.obstacles[k].position_at(result.t[i]),
                 atol=1e-5,
             )
+        replay.show(0.0)
+        replay.playing = True  # what the Play button does: time advances, the scene follows
+        time.sleep(1.5)
+        assert replay.shown > 0 and float(replay.g_time.value) > 0.5
         path = replay.record(tmp_path / "replay.viser", rate=5.0)
         assert path.stat().st_size > 10_000
     finally:

@@ -222,6 +222,7 @@ def bench_mbm(
     run_jobs(jobs, _MBMJob(str(root), str(urdf), budget), log, workers=workers, desc="bench mbm")
     records = [r for r in log.records if r["problem"] in problems and r["method"] in methods]
     rows = summarize(records, group="family")
+    overall = summarize(records)
     report = {
         "command": f"icf bench mbm {path} --per-family {per_family} --methods "
         f"{' '.join(methods)} --jobs {workers}",
@@ -231,9 +232,9 @@ def bench_mbm(
         "wall_s_runs": float(sum(r["wall_s"] for r in records)),
         "families": [f.name for f in families],
         "rows": rows,
-        "overall": summarize(records),
+        "overall": overall,
     }
-    text = markdown(rows, "family/method") + "\n\n" + markdown(report["overall"]) + "\n"
+    text = markdown(rows, "family/method") + "\n\n" + markdown(overall) + "\n"
     (out / "mbm.md").write_text(text)
     (out / "mbm.json").write_text(json.dumps(report, indent=1) + "\n")
     return report

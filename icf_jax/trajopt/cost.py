@@ -92,7 +92,8 @@ def obstacle_costs(
     d = scene_signed_distance(obs, obs.pos0, centres.reshape(-1, 3)).min(axis=1)
     clearance = d.reshape(p, s) - model.sphere_radius[None]
     # sphere speed along the path (per waypoint step), central differences inside
-    vel = jnp.gradient(centres, axis=0)
+    d = centres[1:] - centres[:-1]  # = np.gradient: central inside, one-sided at the ends
+    vel = jnp.concatenate([d[:1], 0.5 * (d[1:] + d[:-1]), d[-1:]])
     speed = jnp.sqrt(jnp.sum(vel * vel, axis=-1) + 1e-12)
     cost = jnp.sum(jnp.maximum(problem.epsilon - clearance, 0.0) * speed, axis=1)
     return cost, clearance.min(axis=1)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import functools
 import time
+from typing import Any
 
 import jax
 import numpy as np
@@ -82,7 +83,7 @@ def plan_trajopt(
     lo, hi = np.asarray(model.q_lower), np.asarray(model.q_upper)
     theta0 = straight_line(problem)
     if method == "stomp":
-        state = stomp_init(problem, theta0, seed=seed)
+        state: Any = stomp_init(problem, theta0, seed=seed)
 
         def iterate(carry):
             new, _, clearance = stomp_iteration(problem, carry)

@@ -114,7 +114,7 @@ class RunReplay:
                 t = float(self.g_time.value) + 1.0 / rate
                 if t >= self.t[-1]:
                     t, self.playing = float(self.t[-1]), False
-                self.g_time.value = t  # triggers show()
+                self.g_time.value = t  # type: ignore[misc]  # viser: settable; calls show()
             time.sleep(1.0 / rate)
 
     def _serialize(self, rate: float):

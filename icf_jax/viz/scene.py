@@ -214,8 +214,8 @@ class SceneLayers:
         if layer not in self.layer_nodes:
             raise ValueError(f"unknown layer {layer!r}; expected one of {LAYERS}")
         for node in self.layer_nodes[layer]:
-            if node is self.meshes:
-                node.show_visual = visible
+            if node is self.meshes and self.meshes is not None:
+                self.meshes.show_visual = visible
             else:
                 node.visible = visible
 
