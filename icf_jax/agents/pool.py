@@ -163,7 +163,13 @@ class AgentPool:
             slot = free[0]
         else:
             cost = self.last.cost if self.last is not None else np.full(len(self.slots), np.inf)
-            worse = [i for i in np.argsort(-cost) if i != self.best and cost[i] > agent.parent_cost]
+            # never the best, nor an agent admitted since the last evaluation (its cost is not
+            # known yet: replacing it would let one admission round keep only its last agent)
+            worse = [
+                i
+                for i in np.argsort(-cost)
+                if i != self.best and i not in self.fresh and cost[i] > agent.parent_cost
+            ]
             if not worse:
                 return None
             slot = int(worse[0])

@@ -73,6 +73,86 @@ def heuristic_field_sets(
     return jnp.stack(sets)
 
 
+class EncounterSpawner:
+    """Step 4 of the module docstring: agents made where predictions meet obstacles.
+
+    Shared by CFP and ICF. Heuristic field vectors are drawn with their own random key per call
+    (``seed``, call count), so a run is reproducible.
+    """
+
+    def __init__(
+        self, world: World, heuristics: tuple[str, ...], seed: int, spawn_per_cycle: int
+    ):
+        self.world = world
+        self.heuristics = heuristics
+        self.spawn_per_cycle = spawn_per_cycle
+        self.key = jax.random.PRNGKey(seed)
+        self.calls = 0  # heuristic evaluations so far (each draws its own random key)
+        self.start_pos: jax.Array | None = None  # the run's start (goal-line heuristic)
+
+    def field_sets(self, t: float, agent_t: float, points, velocities) -> np.ndarray:
+        """Field vectors [heuristic, point, obstacle, 3] (see :func:`heuristic_field_sets`)."""
+        assert self.start_pos is not None
+        key = jax.random.fold_in(self.key, self.calls)
+        self.calls += 1
+        dtype = self.world.model.dtype
+        sets = heuristic_field_sets(
+            self.world,
+            jnp.asarray(t, dtype),
+            jnp.asarray(agent_t, dtype),
+            jnp.asarray(points, dtype),
+            jnp.asarray(velocities, dtype),
+            self.start_pos,
+            key,
+            self.heuristics,
+        )
+        return np.asarray(sets)
+
+    def labels(self) -> list[str]:
+        seen: dict[str, int] = {}
+        out = []
+        for h in self.heuristics:
+            seen[h] = seen.get(h, 0) + 1
+            out.append(h if self.heuristics.count(h) == 1 else f"{h}{seen[h]}")
+        return out
+
+    def spawn(self, pool: AgentPool, ev: Evaluation) -> int:
+        """Add the children of the cheapest agents' encounters; returns the encounters used."""
+        cfg = pool.config
+        events = 0
+        for a in np.argsort(ev.cost):
+            agent = pool.slots[a]
+            if events >= self.spawn_per_cycle or agent is None or not np.isfinite(ev.cost[a]):
+                break
+            near = ev.cp_distance[a].min(axis=1) < float(agent.params.d_range)  # (t, obstacle)
+            for j in np.flatnonzero(near.any(axis=0)):
+                if events >= self.spawn_per_cycle:
+                    break
+                e = int(np.argmax(near[:, j]))
+                points = np.concatenate([ev.ee_pos[a, e][None], ev.cp_pos[a, e]])
+                lo, hi = max(e - 1, 0), min(e + 1, cfg.horizon)
+                nxt = np.concatenate([ev.ee_pos[a, hi][None], ev.cp_pos[a, hi]])
+                prv = np.concatenate([ev.ee_pos[a, lo][None], ev.cp_pos[a, lo]])
+                vel = (nxt - prv) / max(hi - lo, 1) / cfg.agent_dt
+                sets = self.field_sets(ev.t, e * cfg.agent_dt, points, vel)
+                events += 1
+                parent = np.asarray(agent.params.field)
+                for label, new in zip(self.labels(), sets, strict=True):
+                    field = parent.copy()
+                    field[:, j] = new[:, j]
+                    child = Agent(
+                        with_field(agent.params, field),
+                        f"{agent.label}>{label}@{j}",
+                        parent_cost=float(ev.cost[a]),
+                    )
+                    pool.add(child)
+        return events
+
+
+def with_field(params: ControlParams, field: np.ndarray) -> ControlParams:
+    return params.replace(field=jnp.asarray(field, params.field.dtype))
+
+
 class CFPPlanner:
     """Predictive agents over heuristic field vectors (see the module docstring)."""
 
@@ -101,13 +181,11 @@ class CFPPlanner:
         self.config = self.pool.config
         self.period = self.config.period
         self.real_dt = real_dt
-        self.spawn_per_cycle = spawn_per_cycle
-        self.key = jax.random.PRNGKey(seed)
-        self.calls = 0  # heuristic evaluations so far (each draws its own random key)
         names = [h for h in heuristics if h != "random"]
         if "random" in heuristics:
             names += ["random"] * num_random
         self.heuristics = tuple(names)
+        self.spawner = EncounterSpawner(world, self.heuristics, seed, spawn_per_cycle)
         dt = self.config.agent_dt
         self.param_sets = [
             (
@@ -124,50 +202,22 @@ class CFPPlanner:
         ]
         self.fallback = False
         self.plan_ms: list[float] = []
-        self.start_pos: jax.Array | None = None
-
-    # -- helpers ------------------------------------------------------------------------------
-    def _field_sets(self, t: float, agent_t: float, points, velocities) -> np.ndarray:
-        assert self.start_pos is not None
-        key = jax.random.fold_in(self.key, self.calls)
-        self.calls += 1
-        dtype = self.world.model.dtype
-        sets = heuristic_field_sets(
-            self.world,
-            jnp.asarray(t, dtype),
-            jnp.asarray(agent_t, dtype),
-            jnp.asarray(points, dtype),
-            jnp.asarray(velocities, dtype),
-            self.start_pos,
-            key,
-            self.heuristics,
-        )
-        return np.asarray(sets)
-
-    def _labels(self) -> list[str]:
-        seen: dict[str, int] = {}
-        out = []
-        for h in self.heuristics:
-            seen[h] = seen.get(h, 0) + 1
-            out.append(h if self.heuristics.count(h) == 1 else f"{h}{seen[h]}")
-        return out
-
-    def _with_field(self, params: ControlParams, field: np.ndarray) -> ControlParams:
-        return params.replace(field=jnp.asarray(field, params.field.dtype))
 
     # -- the planner interface ----------------------------------------------------------------
     def start(self, state: RobotState) -> Decision:
         model = self.world.model
         kin = forward_kinematics(model, state.q)
-        self.start_pos = kin.ee_pos
+        spawner = self.spawner
+        spawner.start_pos = kin.ee_pos
         points = np.concatenate([np.asarray(kin.ee_pos)[None], np.asarray(kin.cp_pos)])
-        sets = self._field_sets(float(state.t), 0.0, points, np.zeros_like(points))
+        sets = spawner.field_sets(float(state.t), 0.0, points, np.zeros_like(points))
         self.pool.clear()
         base_label, base = self.param_sets[0]
-        for label, field in zip(self._labels(), sets, strict=True):
-            self.pool.add(Agent(self._with_field(base, field), f"{base_label}:{label}"))
+        labels = spawner.labels()
+        for label, field in zip(labels, sets, strict=True):
+            self.pool.add(Agent(with_field(base, field), f"{base_label}:{label}"))
         for label, params in self.param_sets[1:]:  # other parameter sets: goal heuristic
-            self.pool.add(Agent(self._with_field(params, sets[0]), f"{label}:{self._labels()[0]}"))
+            self.pool.add(Agent(with_field(params, sets[0]), f"{label}:{labels[0]}"))
         return self.update(state)
 
     def update(self, state: RobotState) -> Decision:
@@ -175,44 +225,13 @@ class CFPPlanner:
         pool = self.pool
         pool.prune(np.asarray(state.q), float(state.t))
         if not pool.active.any():  # everything deviated: start over from here
-            self.start_pos = None
             return self.start(state)
         ev = pool.evaluate(state)
         decision = agent_decision(pool, ev, state, self.fallback, self.real_dt)
-        self._spawn(ev)
+        self.spawner.spawn(pool, ev)
         self.fallback = decision.fallback
         self.plan_ms.append((time.perf_counter() - t0) * 1e3)
         return decision
-
-    def _spawn(self, ev: Evaluation) -> None:
-        pool, cfg = self.pool, self.config
-        events = 0
-        for a in np.argsort(ev.cost):
-            agent = pool.slots[a]
-            if events >= self.spawn_per_cycle or agent is None or not np.isfinite(ev.cost[a]):
-                break
-            near = ev.cp_distance[a].min(axis=1) < float(agent.params.d_range)  # (t, obstacle)
-            for j in np.flatnonzero(near.any(axis=0)):
-                if events >= self.spawn_per_cycle:
-                    break
-                e = int(np.argmax(near[:, j]))
-                points = np.concatenate([ev.ee_pos[a, e][None], ev.cp_pos[a, e]])
-                lo, hi = max(e - 1, 0), min(e + 1, cfg.horizon)
-                nxt = np.concatenate([ev.ee_pos[a, hi][None], ev.cp_pos[a, hi]])
-                prv = np.concatenate([ev.ee_pos[a, lo][None], ev.cp_pos[a, lo]])
-                vel = (nxt - prv) / max(hi - lo, 1) / cfg.agent_dt
-                sets = self._field_sets(ev.t, e * cfg.agent_dt, points, vel)
-                events += 1
-                parent = np.asarray(agent.params.field)
-                for label, new in zip(self._labels(), sets, strict=True):
-                    field = parent.copy()
-                    field[:, j] = new[:, j]
-                    child = Agent(
-                        self._with_field(agent.params, field),
-                        f"{agent.label}>{label}@{j}",
-                        parent_cost=float(ev.cost[a]),
-                    )
-                    pool.add(child)
 
     def summary(self) -> dict[str, Any]:
         return pool_summary(self.pool, self.plan_ms)

@@ -13,7 +13,10 @@ plan on only as field vectors, this resolves the arm's redundancy as the plan do
 the arm reached the goal position in static2 on an IK branch where the goal orientation needs a
 joint beyond its limit, and stalled there. They replace the worst agents of the pool.
 Between plans the pool works as in CFP (evaluation, hysteresis, deviation deletion, fallback),
-without heuristic agent creation.
+including CFP's creation of agents where a prediction meets an obstacle (heuristic field vectors
+for that obstacle, at most ``spawn_per_cycle`` encounters a cycle): a plan made in a static
+snapshot knows nothing of an obstacle that will fall onto the arm before the next plan (measured
+in dynamic1: without it 8 of 15 seeds collided at t = 1 s, in each ICF variant).
 
 When results arrive: in lockstep mode (``blocking=True``) a plan requested at t is applied at
 t + ``replan`` (waiting for the worker if it is still busy, up to its deadline), so runs do not
@@ -42,16 +45,19 @@ from ..agents.pool import (
     pool_summary,
 )
 from ..agents.rollout import AGENT_JLA_MARGIN, ControlParams, RobotState, World, make_params
+from ..fields.heuristics import HEURISTICS
 from ..global_planning.extraction import Extraction, extract_field_vectors
 from ..global_planning.ompl_plan import PlanRequest, PlanResponse, obstacles_at
 from ..global_planning.worker import PlannerWorker
 from ..robot.kinematics import forward_kinematics
 from ..world.cloud import cloud_at
 from ..world.scenarios import Scenario
-from .cfp import heuristic_field_sets
+from .cfp import EncounterSpawner, heuristic_field_sets
 from .planner import Decision, agent_decision
 
 ROOT_HEURISTICS = ("goal", "goal_line", "random", "random")
+# CFP's creation on encounter, with CFP's heuristics (random twice), at most 2 encounters a cycle
+SPAWN_HEURISTICS = tuple(h for h in HEURISTICS if h != "random") + ("random", "random")
 
 # parameter sets derived from P_best: (label, multiplicative factors, absolute values)
 # (from the base parameters; every plan also sets q_posture and at least posture_gain)
@@ -90,6 +96,7 @@ class ICFPlanner:
         blocking: bool = True,
         seed: int = 0,
         posture_gain: float = 8.0,
+        spawn_per_cycle: int = 2,
         overrides: dict[str, float] | None = None,
     ):
         if not replan > 0 or not time_budget > 0 or not radius > 0:
@@ -111,6 +118,7 @@ class ICFPlanner:
         self.blocking = blocking
         self.seed = seed
         self.posture_gain = posture_gain
+        self.spawner = EncounterSpawner(world, SPAWN_HEURISTICS, seed + 1, spawn_per_cycle)
         self.base = make_params(
             world.model,
             world.obstacles.capacity,
@@ -230,6 +238,7 @@ class ICFPlanner:
         # them static2 collided whenever no plan came, and in 1 of 3 PRM seeds whose field sets
         # all collided)
         kin = forward_kinematics(self.world.model, state.q)
+        self.spawner.start_pos = kin.ee_pos
         points = jnp.concatenate([kin.ee_pos[None], kin.cp_pos])
         sets = heuristic_field_sets(
             self.world,
@@ -255,6 +264,7 @@ class ICFPlanner:
         pool.prune(np.asarray(state.q), float(state.t))
         ev = pool.evaluate(state)
         decision = agent_decision(pool, ev, state, self.fallback, self.real_dt)
+        self.spawner.spawn(pool, ev)
         self.fallback = decision.fallback
         self.plan_ms.append((time.perf_counter() - t0) * 1e3)
         return decision
