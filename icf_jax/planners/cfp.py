@@ -80,9 +80,7 @@ class EncounterSpawner:
     (``seed``, call count), so a run is reproducible.
     """
 
-    def __init__(
-        self, world: World, heuristics: tuple[str, ...], seed: int, spawn_per_cycle: int
-    ):
+    def __init__(self, world: World, heuristics: tuple[str, ...], seed: int, spawn_per_cycle: int):
         self.world = world
         self.heuristics = heuristics
         self.spawn_per_cycle = spawn_per_cycle

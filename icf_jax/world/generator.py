@@ -46,7 +46,11 @@ def _solve(robot: RobotSource, pos: np.ndarray, rot: np.ndarray, rng) -> np.ndar
     ok = (np.asarray(res.position_error) < 1e-3) & (np.asarray(res.rotation_error) < 1e-2)
     if not ok.any():
         return None
-    q = np.asarray(res.q, dtype=np.float64)[ok]
+    # float32 IK may end a rounding error beyond a limit: a goal OMPL would reject as out of
+    # bounds (seen in 3 of 200 random scenarios); keep it 1 urad inside
+    lo = np.asarray(model.q_lower, np.float64) + 1e-6
+    hi = np.asarray(model.q_upper, np.float64) - 1e-6
+    q = np.clip(np.asarray(res.q, dtype=np.float64)[ok], lo, hi)
     return q[np.argmin(np.abs(q - PANDA_HOME).sum(axis=1))]
 
 

@@ -1,0 +1,93 @@
+"""Copy the benchmark reports from their output folders into docs/results.md.
+
+    python scripts/write_results.py [--table out/bench-table] [--random out/bench-random] \
+        [--mbm out/bench-mbm]
+
+Each suite's section (``<!-- bench-SUITE:begin -->`` ... ``end``) is replaced by its report: the
+command that made it, machine, date and wall time, then the tables; the table's path figure goes to
+docs/img/bench_paths.png. Sections of suites whose folder has no report are left as they are.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+from pathlib import Path
+
+from icf_jax.bench.suite import markdown as suite_markdown
+from icf_jax.bench.table import markdown as table_markdown
+from icf_jax.bench.report import update_section
+
+DOCS = Path(__file__).resolve().parents[1] / "docs"
+TITLE = "Benchmark results"
+
+
+def _header(report: dict) -> str:
+    return (
+        f"`{report['command']}` — {report['device']}; {report['date']}; "
+        f"{report['wall_s_this_call'] / 60:.1f} min of wall time for the last call, "
+        f"{report['wall_s_runs'] / 60:.0f} min summed over the runs."
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--table", default="out/bench-table")
+    parser.add_argument("--random", default="out/bench-random")
+    parser.add_argument("--mbm", default="out/bench-mbm")
+    args = parser.parse_args()
+    doc = DOCS / "results.md"
+    table = Path(args.table) / "table.json"
+    if table.exists():
+        report = json.loads(table.read_text())
+        body = "\n".join(
+            [
+                "### Paper table (`icf bench table`)",
+                "",
+                _header(report),
+                f"Stochastic methods: until {report['successes_wanted']} successes, at most "
+                f"{report['max_attempts']} runs; global planners {report['global_budget_s']} s of "
+                "planning. Our numbers first, the paper's (Becker et al., table comp_ppa) in the "
+                "last four columns; * = planning time.",
+                "",
+                table_markdown(report["rows"]),
+                "",
+                "![end-effector paths](img/bench_paths.png)",
+            ]
+        )
+        update_section(doc, "bench-table", body, TITLE)
+        shutil.copy(Path(args.table) / "paths.png", DOCS / "img" / "bench_paths.png")
+    rnd = Path(args.random) / "random.json"
+    if rnd.exists():
+        report = json.loads(rnd.read_text())
+        body = "\n".join(
+            [
+                "### Randomized suite (`icf bench random`)",
+                "",
+                _header(report),
+                "",
+                suite_markdown(report["rows"]),
+            ]
+        )
+        update_section(doc, "bench-random", body, TITLE)
+    mbm = Path(args.mbm) / "mbm.json"
+    if mbm.exists():
+        report = json.loads(mbm.read_text())
+        body = "\n".join(
+            [
+                "### MotionBenchMaker (`icf bench mbm`)",
+                "",
+                _header(report),
+                "",
+                suite_markdown(report["rows"], "family/method"),
+                "",
+                suite_markdown(report["overall"]),
+            ]
+        )
+        update_section(doc, "bench-mbm", body, TITLE)
+    print(f"wrote {doc}")
+
+
+if __name__ == "__main__":
+    main()

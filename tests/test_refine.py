@@ -1,0 +1,97 @@
+"""Gradient refinement of agents: the smooth surrogate cost, its gradient against finite
+differences, and optax steps that keep field vectors unit length and lower the cost."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+
+from icf_jax.agents.batch import predict, snapshot_world
+from icf_jax.agents.cost import default_cost_weights, trajectory_cost
+from icf_jax.agents.refine import refine, smooth_cost
+from icf_jax.agents.rollout import World, initial_state, make_params
+from icf_jax.world.cloud import cloud_template
+from icf_jax.world.primitives import stack_obstacles
+from icf_jax.world.scenarios import load_scenario
+
+
+@pytest.fixture(scope="module")
+def small():
+    """static1 in float64 with a coarse cloud, an agent with random unit field vectors."""
+    sc = load_scenario("static1")
+    model = sc.robot.model(jnp.float64)
+    world = World(
+        model=model,
+        template=cloud_template(sc.obstacles, 0.1, 128, dtype=jnp.float64),
+        obstacles=stack_obstacles(sc.obstacles, dtype=jnp.float64),
+        goal_pos=jnp.asarray(sc.goal_pos),
+        goal_rot=jnp.asarray(sc.goal_rot),
+    )
+    params = make_params(model, world.obstacles.capacity, "cf-fixed", dt=0.05)
+    field = np.random.default_rng(0).normal(size=params.field.shape)
+    field /= np.linalg.norm(field, axis=-1, keepdims=True)
+    params = params.replace(field=jnp.asarray(field))
+    return sc, world, params, initial_state(model, sc.q_start)
+
+
+def test_smooth_cost_is_the_exact_cost_in_the_limit(small):
+    _, world, params, state = small
+    weights = default_cost_weights(jnp.float64)
+    _, trace = predict(params, state, world, 6)
+    exact = trajectory_cost(trace, world, weights)
+    # the real trace (no collision): only the soft minimum differs, by < tau log(T)
+    assert float(smooth_cost(trace, world, weights, 1e-6)) == pytest.approx(
+        float(exact.total), rel=1e-6
+    )
+    # a trace that hits at step 3 of 7: the survival surrogate gives (T - 3) / T
+    clearance = jnp.asarray([0.05, 0.04, 0.01, -0.002, -0.01, 0.01, 0.02])
+    hit = trace.replace(clearance=clearance)
+    exact_hit = trajectory_cost(hit, world, weights)
+    assert float(exact_hit.collision) == pytest.approx(float(weights.k_collision) * 4 / 7)
+    assert float(smooth_cost(hit, world, weights, 1e-5)) == pytest.approx(
+        float(exact_hit.total), rel=1e-4
+    )
+
+
+def test_rollout_cost_gradient_matches_finite_differences(small):
+    _, world, params, state = small
+    weights = default_cost_weights(jnp.float64)
+
+    def cost(field):
+        _, trace = predict(params.replace(field=field), state, world, 5)
+        return smooth_cost(trace, world, weights, 0.005)
+
+    field = params.field
+    grad = jax.jit(jax.grad(cost))(field)
+    assert np.all(np.isfinite(np.asarray(grad))) and float(jnp.abs(grad).max()) > 0
+    rng = np.random.default_rng(1)
+    f = jax.jit(cost)
+    for _ in range(3):
+        v = jnp.asarray(rng.normal(size=field.shape))
+        h = 1e-6
+        fd = (f(field + h * v) - f(field - h * v)) / (2 * h)
+        np.testing.assert_allclose(float(jnp.sum(grad * v)), float(fd), rtol=1e-4, atol=1e-8)
+
+
+def test_refine_keeps_unit_vectors_and_lowers_the_cost(small):
+    _, world, params, state = small
+    field = np.asarray(params.field).copy()
+    field[2, 0] = 0.0  # a pair without a field stays without one
+    params = params.replace(field=jnp.asarray(field))
+    weights = default_cost_weights(jnp.float64)
+    opt = optax.sgd(0.002)
+    res = refine(params, state, world, weights, opt, steps=4, horizon=10)
+    norms = np.linalg.norm(np.asarray(res.params.field), axis=-1)
+    assert norms[2, 0] == 0.0
+    np.testing.assert_allclose(np.delete(norms.ravel(), 2 * norms.shape[1]), 1.0, atol=1e-9)
+    exact = np.asarray(res.exact)
+    assert exact.shape == (5,) and np.all(np.isfinite(exact))
+    # the cost reported for the start is the pool's cost of the unrefined agent
+    snap = snapshot_world(world, state.t)
+    _, trace = predict(params, state, snap, 10)
+    assert exact[0] == pytest.approx(float(trajectory_cost(trace, snap, weights).total))
+    smooth = np.asarray(res.smooth)
+    assert np.all(np.diff(smooth) < 0), smooth  # small gradient steps: the cost falls each step
