@@ -158,7 +158,13 @@ def _run(args: argparse.Namespace) -> int:
     else:
         world = build_world(scenario)
         planner = make_planner(
-            args.method, world, scenario, seed=args.seed, mode=args.mode, overrides=overrides
+            args.method,
+            world,
+            scenario,
+            seed=args.seed,
+            mode=args.mode,
+            overrides=overrides,
+            refine=args.refine,
         )
         result = simulate(
             scenario, planner=planner, world=world, mode=args.mode, progress=not args.quiet
@@ -289,6 +295,7 @@ def _bench(args: argparse.Namespace) -> int:
             time_limit=args.time_limit,
             budget=args.budget,
             workers=args.jobs,
+            refine=args.refine,
         )
         print(markdown(report["rows"]))
     else:
@@ -365,6 +372,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="NAME=VALUE",
         help="override a controller parameter, e.g. --set v_max=0.2",
     )
+    run.add_argument(
+        "--refine",
+        type=int,
+        default=0,
+        metavar="N",
+        help="agent planners: N optax steps on the best agent's field vectors each cycle",
+    )
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=_run)
     viz = sub.add_parser("viz", help="run a planner live in the browser (viser)")
@@ -400,6 +414,9 @@ def build_parser() -> argparse.ArgumentParser:
     rnd.add_argument("--n", type=int, default=200, help="number of scenarios")
     rnd.add_argument("--seed", type=int, default=0, help="first generator seed")
     rnd.add_argument("--time-limit", type=float, default=60.0, help="per run [s]")
+    rnd.add_argument(
+        "--refine", type=int, default=0, metavar="N", help="agent planners refine (optax steps)"
+    )
     mbm = suites.add_parser("mbm", help="MotionBenchMaker problems (folder of families)")
     mbm.add_argument("path", help="folder of problem families, e.g. ../shared/data/mbm/problems")
     mbm.add_argument("--per-family", type=int, default=10, help="first N problems per family")

@@ -49,10 +49,11 @@ def failure_cause(record: dict[str, Any]) -> str:
 
 
 def run_method(
-    method: str, scenario: Scenario, seed: int = 0, budget: float = 0.5
+    method: str, scenario: Scenario, seed: int = 0, budget: float = 0.5, refine: int = 0
 ) -> dict[str, Any]:
     """Simulate ``method`` on ``scenario`` in lockstep mode (global methods open loop, planning
-    ``budget`` [s]) and return its record."""
+    ``budget`` [s]; agent planners with ``refine`` optax steps a cycle, recorded as method
+    ``M+refineN``) and return its record."""
     from ..planners.registry import GLOBAL_METHODS, METHODS, make_planner
     from ..sim.open_loop import simulate_global
     from ..sim.simulate import build_world, simulate
@@ -62,12 +63,14 @@ def run_method(
         result = simulate_global(scenario, method, time_budget=budget, seed=seed)
     elif method in METHODS:
         world = build_world(scenario)
-        planner = make_planner(method, world, scenario, seed=seed)
+        planner = make_planner(method, world, scenario, seed=seed, refine=refine)
         result = simulate(scenario, planner=planner, world=world)
     else:
         known = sorted(METHODS) + sorted(GLOBAL_METHODS)
         raise ValueError(f"unknown method {method!r}; expected one of {known}")
     record = result.summary()
+    if refine:
+        record["method"] = f"{method}+refine{refine}"
     ee = np.asarray(result.ee_pos)
     keep = np.unique(np.linspace(0, len(ee) - 1, min(PATH_POINTS, len(ee))).astype(int))
     record.update(

@@ -106,12 +106,12 @@ def _random_scenario(seed: int, time_limit: float):
 
 
 class _RandomJob:
-    def __init__(self, time_limit: float, budget: float):
-        self.time_limit, self.budget = time_limit, budget
+    def __init__(self, time_limit: float, budget: float, refine: int):
+        self.time_limit, self.budget, self.refine = time_limit, budget, refine
 
     def __call__(self, method: str, problem: str, seed: int) -> dict[str, Any]:
         scenario = _random_scenario(int(problem.removeprefix("random")), self.time_limit)
-        record = run_method(method, scenario, seed, self.budget)
+        record = run_method(method, scenario, seed, self.budget, self.refine)
         record.update(problem=problem, family="random")
         return record
 
@@ -125,8 +125,10 @@ def bench_random(
     time_limit: float = 60.0,
     budget: float = 0.5,
     workers: int = 1,
+    refine: int = 0,
 ) -> dict[str, Any]:
-    """Run (or resume) the randomized suite and write ``random.md``/``random.json``."""
+    """Run (or resume) the randomized suite and write ``random.md``/``random.json``; with
+    ``refine`` the agent planners refine their best agent (methods recorded as ``M+refineN``)."""
     if n < 1:
         raise ValueError(f"--n must be >= 1, got {n}")
     _check_methods(methods)
@@ -135,14 +137,17 @@ def bench_random(
     done = log.done()
     problems = [f"random{seed + i}" for i in range(n)]
     # problem-major order: with several workers, the methods of one problem run side by side
-    jobs = [(m, p, 0) for p in problems for m in methods if (m, p, 0) not in done]
+    label = {m: f"{m}+refine{refine}" if refine else m for m in methods}
+    jobs = [(m, p, 0) for p in problems for m in methods if (label[m], p, 0) not in done]
     t0 = time.perf_counter()
-    run_jobs(jobs, _RandomJob(time_limit, budget), log, workers=workers, desc="bench random")
-    records = [r for r in log.records if r["problem"] in problems and r["method"] in methods]
+    job = _RandomJob(time_limit, budget, refine)
+    run_jobs(jobs, job, log, workers=workers, desc="bench random")
+    wanted = set(label.values()) | set(methods)
+    records = [r for r in log.records if r["problem"] in problems and r["method"] in wanted]
     rows = summarize(records)
     report = {
         "command": f"icf bench random --n {n} --seed {seed} --methods {' '.join(methods)} "
-        f"--time-limit {time_limit} --jobs {workers}",
+        f"--time-limit {time_limit} --jobs {workers}" + (f" --refine {refine}" if refine else ""),
         "device": device_description(),
         "date": today(),
         "wall_s_this_call": time.perf_counter() - t0,

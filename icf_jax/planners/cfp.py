@@ -38,7 +38,7 @@ from ..agents.rollout import AGENT_JLA_MARGIN, ControlParams, RobotState, World,
 from ..fields.heuristics import HEURISTICS, field_vectors
 from ..robot.kinematics import forward_kinematics
 from ..world.cloud import cloud_at
-from .planner import Decision, agent_decision
+from .planner import Decision, Refiner, agent_decision
 
 DEFAULT_PARAM_SETS: tuple[tuple[str, dict[str, float]], ...] = (
     ("base", {}),
@@ -168,6 +168,7 @@ class CFPPlanner:
         spawn_per_cycle: int = 2,
         seed: int = 0,
         overrides: dict[str, float] | None = None,
+        refine: int = 0,
     ):
         unknown = set(heuristics) - set(HEURISTICS)
         if unknown:
@@ -184,6 +185,7 @@ class CFPPlanner:
             names += ["random"] * num_random
         self.heuristics = tuple(names)
         self.spawner = EncounterSpawner(world, self.heuristics, seed, spawn_per_cycle)
+        self.refiner = Refiner(refine) if refine else None
         dt = self.config.agent_dt
         self.param_sets = [
             (
@@ -227,12 +229,15 @@ class CFPPlanner:
         ev = pool.evaluate(state)
         decision = agent_decision(pool, ev, state, self.fallback, self.real_dt)
         self.spawner.spawn(pool, ev)
+        if self.refiner is not None:
+            self.refiner(pool, state)
         self.fallback = decision.fallback
         self.plan_ms.append((time.perf_counter() - t0) * 1e3)
         return decision
 
     def summary(self) -> dict[str, Any]:
-        return pool_summary(self.pool, self.plan_ms)
+        out = pool_summary(self.pool, self.plan_ms)
+        return out if self.refiner is None else {**out, **self.refiner.summary()}
 
     def close(self) -> None:
         pass

@@ -53,7 +53,7 @@ from ..robot.kinematics import forward_kinematics
 from ..world.cloud import cloud_at
 from ..world.scenarios import Scenario
 from .cfp import EncounterSpawner, heuristic_field_sets
-from .planner import Decision, agent_decision
+from .planner import Decision, Refiner, agent_decision
 
 ROOT_HEURISTICS = ("goal", "goal_line", "random", "random")
 # CFP's creation on encounter, with CFP's heuristics (random twice), at most 2 encounters a cycle
@@ -98,6 +98,7 @@ class ICFPlanner:
         posture_gain: float = 8.0,
         spawn_per_cycle: int = 2,
         overrides: dict[str, float] | None = None,
+        refine: int = 0,
     ):
         if not replan > 0 or not time_budget > 0 or not radius > 0:
             raise ValueError(
@@ -119,6 +120,7 @@ class ICFPlanner:
         self.seed = seed
         self.posture_gain = posture_gain
         self.spawner = EncounterSpawner(world, SPAWN_HEURISTICS, seed + 1, spawn_per_cycle)
+        self.refiner = Refiner(refine) if refine else None
         self.base = make_params(
             world.model,
             world.obstacles.capacity,
@@ -265,12 +267,16 @@ class ICFPlanner:
         ev = pool.evaluate(state)
         decision = agent_decision(pool, ev, state, self.fallback, self.real_dt)
         self.spawner.spawn(pool, ev)
+        if self.refiner is not None:
+            self.refiner(pool, state)
         self.fallback = decision.fallback
         self.plan_ms.append((time.perf_counter() - t0) * 1e3)
         return decision
 
     def summary(self) -> dict[str, Any]:
         out = pool_summary(self.pool, self.plan_ms)
+        if self.refiner is not None:
+            out.update(self.refiner.summary())
         times = np.asarray(self.planning_times) if self.planning_times else np.zeros(1)
         out.update(
             global_planner=self.global_planner,

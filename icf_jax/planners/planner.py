@@ -12,8 +12,10 @@ import dataclasses
 from typing import Any, Protocol
 
 import numpy as np
+import optax
 
-from ..agents.pool import AgentPool, Evaluation, switch_fallback
+from ..agents.pool import Agent, AgentPool, Evaluation, switch_fallback
+from ..agents.refine import refine
 from ..agents.rollout import ControlParams, RobotState
 from ..robot.kinematics import end_effector_position
 
@@ -81,3 +83,44 @@ def agent_decision(
             "evaluation": ev,
         },
     )
+
+
+class Refiner:
+    """``--refine N``: after each evaluation, ``N`` optax steps (Adam, ``learning_rate``) on the
+    best agent's field vectors from the real state (:func:`~icf_jax.agents.refine.refine`); if
+    that lowers the agent's exact cost, the result joins the pool as a new agent, evaluated with
+    all others in the next cycle."""
+
+    def __init__(self, steps: int, learning_rate: float = 0.02):
+        if steps < 1:
+            raise ValueError(f"refinement steps must be >= 1, got {steps}")
+        self.steps = steps
+        self.optimizer = optax.adam(learning_rate)  # one object: one compilation
+        self.added = 0
+        self.gains: list[float] = []  # exact cost of the start minus that of the refined agent
+
+    def __call__(self, pool: AgentPool, state: RobotState) -> None:
+        if pool.best is None or pool.slots[pool.best] is None or pool.last is None:
+            return
+        agent = pool.slots[pool.best]
+        assert agent is not None
+        res = refine(
+            agent.params,
+            state,
+            pool.world,
+            pool.weights,
+            self.optimizer,
+            self.steps,
+            pool.config.horizon,
+        )
+        exact = np.asarray(res.exact)
+        if not np.isfinite(exact[-1]) or exact[-1] >= exact[0]:
+            return
+        self.gains.append(float(exact[0] - exact[-1]))
+        child = Agent(res.params, f"refined:{agent.label}", parent_cost=float(exact[-1]))
+        if pool.add(child) is not None:
+            self.added += 1
+
+    def summary(self) -> dict[str, Any]:
+        gains = np.asarray(self.gains) if self.gains else np.zeros(1)
+        return {"refined_added": self.added, "refine_gain_median": float(np.median(gains))}

@@ -37,6 +37,7 @@ def make_planner(
     mode: str = "lockstep",
     agent_spacing: float = 0.05,
     overrides: dict[str, float] | None = None,
+    refine: int = 0,
 ) -> Planner:
     """The planner of ``method`` for ``world`` (``overrides``: controller parameters).
 
@@ -46,6 +47,8 @@ def make_planner(
     """
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; expected one of {sorted(METHODS)}")
+    if refine and method in REACTIVE_METHODS:
+        raise ValueError(f"--refine needs an agent planner (cfp, icf-*), not {method!r}")
     if method in REACTIVE_METHODS:
         params = reactive_params(world, scenario.q_start, method, **(overrides or {}))
         return FixedPlanner(method, params)
@@ -53,7 +56,7 @@ def make_planner(
         goal_pos=world.goal_pos, goal_rot=world.goal_rot
     )
     if method == "cfp":
-        return CFPPlanner(agents, config=pool, seed=seed, overrides=overrides)
+        return CFPPlanner(agents, config=pool, seed=seed, overrides=overrides, refine=refine)
     return ICFPlanner(
         agents,
         scenario,
@@ -62,4 +65,5 @@ def make_planner(
         blocking=mode == "lockstep",
         seed=seed,
         overrides=overrides,
+        refine=refine,
     )
