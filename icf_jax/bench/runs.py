@@ -22,6 +22,7 @@ import numpy as np
 from tqdm import tqdm
 
 from ..world.scenarios import Scenario
+from .report import device_description
 
 CAUSES = (
     "success", "collision", "timeout", "stalled", "joint limit", "no global plan", "numerical",
@@ -76,6 +77,7 @@ def run_method(
     record.update(
         seed=seed,
         wall_s=time.perf_counter() - t0,
+        host=device_description(),  # logs resumed on another machine stay attributable
         ee_path=np.round(ee[keep], 4).tolist() if len(ee) else [],
     )
     record["cause"] = failure_cause(record)
