@@ -70,8 +70,7 @@ def nullspace_manipulability(
     model: RobotModel,
     q: Float[Array, " n"],
     jac_ee: Float[Array, "6 n"],
-    lambda_0: Float[Array, ""],
-    m_0: Float[Array, ""],
+    pinv: Float[Array, "n 6"],
 ) -> Float[Array, " n"]:
     """Unit-gain nullspace acceleration toward higher manipulability: the gradient of
     det(J J^T) = m^2 (finite at singularities, unlike that of m) projected on the nullspace of
@@ -82,21 +81,19 @@ def nullspace_manipulability(
         return jnp.linalg.det(jac @ jac.T)
 
     grad = jax.grad(manip_sq)(q)
-    null = jnp.eye(q.shape[0], dtype=q.dtype) - damped_pinv(jac_ee, lambda_0, m_0) @ jac_ee
-    return null @ grad
+    return grad - pinv @ (jac_ee @ grad)  # (I - J^# J) grad, with J^# = damped_pinv
 
 
 def nullspace_posture(
     q: Float[Array, " n"],
     q_posture: Float[Array, " n"],
     jac_ee: Float[Array, "6 n"],
-    lambda_0: Float[Array, ""],
-    m_0: Float[Array, ""],
+    pinv: Float[Array, "n 6"],
 ) -> Float[Array, " n"]:
     """Unit-gain nullspace acceleration toward the joint posture ``q_posture`` (e.g. the end of a
     global plan), which resolves the arm's redundancy without moving the end effector."""
-    null = jnp.eye(q.shape[0], dtype=q.dtype) - damped_pinv(jac_ee, lambda_0, m_0) @ jac_ee
-    return null @ (q_posture - q)
+    e = q_posture - q
+    return e - pinv @ (jac_ee @ e)
 
 
 def joint_command(
@@ -108,11 +105,10 @@ def joint_command(
     f_cp: Float[Array, "k 3"],
     qdd_extra: Float[Array, " n"],
     dt: Float[Array, ""],
-    lambda_0: Float[Array, ""],
-    m_0: Float[Array, ""],
+    pinv: Float[Array, "n 6"],
 ) -> Float[Array, " n"]:
-    """qd_cmd before limits; ``qdd_extra`` holds the joint-limit (and any nullspace) term."""
-    pinv = damped_pinv(jac_ee, lambda_0, m_0)
+    """qd_cmd before limits; ``qdd_extra`` holds the joint-limit (and any nullspace) term and
+    ``pinv`` is :func:`damped_pinv` of ``jac_ee`` (computed once per command)."""
     qd_d = pinv @ twist_ee
     qdd_ee = pinv @ f_ee
     qdd_cp = jnp.einsum("kin,ki->n", jac_cp, f_cp)

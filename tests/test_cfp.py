@@ -14,7 +14,7 @@ from conftest import assert_close
 import icf_jax as ij
 from icf_jax.agents.pool import Agent, AgentPool, Evaluation, PoolConfig
 from icf_jax.agents.rollout import initial_state, make_params
-from icf_jax.control import nullspace_manipulability
+from icf_jax.control import damped_pinv, nullspace_manipulability
 from icf_jax.planners.cfp import CFPPlanner
 from icf_jax.planners.planner import Decision, FixedPlanner
 from icf_jax.planners.registry import make_planner
@@ -95,7 +95,8 @@ def test_nullspace_term_keeps_end_effector_and_raises_manipulability(static1):
     for _ in range(5):
         q = jnp.asarray(rng.uniform(model.q_lower * 0.8, model.q_upper * 0.8))
         jac = jacobians(model, forward_kinematics(model, q)).ee
-        qdd = nullspace_manipulability(model, q, jac, jnp.float64(0.1), jnp.float64(0.01))
+        pinv = damped_pinv(jac, jnp.float64(0.1), jnp.float64(0.01))
+        qdd = nullspace_manipulability(model, q, jac, pinv)
         assert float(jnp.linalg.norm(jac @ qdd)) < 1e-6 * max(1.0, float(jnp.linalg.norm(qdd)))
 
         def m2(q):

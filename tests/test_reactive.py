@@ -42,7 +42,9 @@ def test_joint_command_matches_numpy_transcription():
     )
     pinv = np.linalg.pinv(jee)
     expected = pinv @ twist + (pinv @ fee + sum(jcp[i].T @ fcp[i] for i in range(k)) + extra) * dt
-    got = joint_command(jnp.zeros(n), jee, jcp, twist, fee, fcp, extra, dt, 0.1, 1e-6)
+    got = joint_command(
+        jnp.zeros(n), jee, jcp, twist, fee, fcp, extra, dt, damped_pinv(jnp.asarray(jee), 0.1, 1e-6)
+    )
     assert_close(got, expected, 1e-6)
 
 

@@ -26,6 +26,7 @@ from jaxtyping import Array, Float
 
 from .._pytree import PyTree, static
 from ..control import (
+    damped_pinv,
     joint_command,
     joint_limit_acceleration,
     limit_command,
@@ -230,18 +231,19 @@ def control_command(
     )
     f_ee = jnp.concatenate([f_av_ee + kv * f_vlc, f_rot])
 
+    pinv = damped_pinv(jac.ee, p.lambda_0, p.m_0)  # once, for the command and both nullspaces
     qdd_jla = joint_limit_acceleration(q, model.q_lower, model.q_upper, p.k_jla, p.jla_margin)
     qdd_jla = qdd_jla + jax.lax.cond(
         p.k_ns > 0,
-        lambda: p.k_ns * nullspace_manipulability(model, q, jac.ee, p.lambda_0, p.m_0),
+        lambda: p.k_ns * nullspace_manipulability(model, q, jac.ee, pinv),
         lambda: jnp.zeros_like(q),
     )
     qdd_jla = qdd_jla + jax.lax.cond(
         p.k_posture > 0,
-        lambda: p.k_posture * nullspace_posture(q, p.q_posture, jac.ee, p.lambda_0, p.m_0),
+        lambda: p.k_posture * nullspace_posture(q, p.q_posture, jac.ee, pinv),
         lambda: jnp.zeros_like(q),
     )
-    qd = joint_command(q, jac.ee, jac.cp, twist, f_ee, f_cp, qdd_jla, p.dt, p.lambda_0, p.m_0)
+    qd = joint_command(q, jac.ee, jac.cp, twist, f_ee, f_cp, qdd_jla, p.dt, pinv)
     qd = limit_command(qd, q, model.dq_max, model.q_lower, model.q_upper, p.dt)
     return Command(
         dq=qd,
