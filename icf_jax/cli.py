@@ -253,11 +253,16 @@ def _viz(args: argparse.Namespace) -> int:
     if args.record:
         path = viewer.record(args.record, args.seconds)
         print(f"recording written: {path}", flush=True)
+    return _serve(viewer.stop)
+
+
+def _serve(stop) -> int:
+    """Keep a viser server running until Ctrl-C, then ``stop`` it."""
     try:
         while True:
             time.sleep(1.0)
     except KeyboardInterrupt:
-        viewer.stop()
+        stop()
     return 0
 
 
@@ -329,12 +334,7 @@ def _replay(args: argparse.Namespace) -> int:
     )
     if args.record:
         print(f"recording written: {replay.record(args.record)}", flush=True)
-    try:
-        while True:
-            time.sleep(1.0)
-    except KeyboardInterrupt:
-        replay.stop()
-    return 0
+    return _serve(replay.stop)
 
 
 def build_parser() -> argparse.ArgumentParser:

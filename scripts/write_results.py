@@ -15,9 +15,9 @@ import json
 import shutil
 from pathlib import Path
 
+from icf_jax.bench.report import update_section
 from icf_jax.bench.suite import markdown as suite_markdown
 from icf_jax.bench.table import markdown as table_markdown
-from icf_jax.bench.report import update_section
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 TITLE = "Benchmark results"
@@ -58,34 +58,27 @@ def main() -> None:
         )
         update_section(doc, "bench-table", body, TITLE)
         shutil.copy(Path(args.table) / "paths.png", DOCS / "img" / "bench_paths.png")
-    rnd = Path(args.random) / "random.json"
-    if rnd.exists():
-        report = json.loads(rnd.read_text())
-        body = "\n".join(
-            [
-                "### Randomized suite (`icf bench random`)",
-                "",
-                _header(report),
-                "",
-                suite_markdown(report["rows"]),
-            ]
-        )
-        update_section(doc, "bench-random", body, TITLE)
-    mbm = Path(args.mbm) / "mbm.json"
-    if mbm.exists():
-        report = json.loads(mbm.read_text())
-        body = "\n".join(
-            [
-                "### MotionBenchMaker (`icf bench mbm`)",
-                "",
-                _header(report),
-                "",
-                suite_markdown(report["rows"], "family/method"),
-                "",
-                suite_markdown(report["overall"]),
-            ]
-        )
-        update_section(doc, "bench-mbm", body, TITLE)
+    for key, folder, name, title, groups in (
+        (
+            "bench-random",
+            args.random,
+            "random.json",
+            "Randomized suite (`icf bench random`)",
+            False,
+        ),
+        ("bench-mbm", args.mbm, "mbm.json", "MotionBenchMaker (`icf bench mbm`)", 1),
+    ):
+        path = Path(folder) / name
+        if not path.exists():
+            continue
+        report = json.loads(path.read_text())
+        lines = [f"### {title}", "", _header(report), ""]
+        if groups:
+            lines += [suite_markdown(report["rows"], "family/method"), ""]
+            lines.append(suite_markdown(report["overall"]))
+        else:
+            lines.append(suite_markdown(report["rows"]))
+        update_section(doc, key, "\n".join(lines), TITLE)
     print(f"wrote {doc}")
 
 

@@ -44,3 +44,16 @@ def update_section(path: str | os.PathLike[str], key: str, body: str, title: str
         else f"{text.rstrip()}\n\n{block}\n"
     )
     path.write_text(text)
+
+
+def run_report(command: str, started: float, records: list[dict]) -> dict:
+    """The common head of a suite's report: command, device, date, wall times."""
+    import time
+
+    return {
+        "command": command,
+        "device": device_description(),
+        "date": today(),
+        "wall_s_this_call": time.perf_counter() - started,
+        "wall_s_runs": float(sum(r["wall_s"] for r in records)),
+    }

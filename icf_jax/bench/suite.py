@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from .report import device_description, today
+from .report import run_report
 from .runs import CAUSES, RunLog, run_jobs, run_method
 
 RANDOM_METHODS = ("apf", "cf", "cfp", "icf-prm")
@@ -145,15 +145,11 @@ def bench_random(
     wanted = set(label.values()) | set(methods)
     records = [r for r in log.records if r["problem"] in problems and r["method"] in wanted]
     rows = summarize(records)
-    report = {
-        "command": f"icf bench random --n {n} --seed {seed} --methods {' '.join(methods)} "
-        f"--time-limit {time_limit} --jobs {workers}" + (f" --refine {refine}" if refine else ""),
-        "device": device_description(),
-        "date": today(),
-        "wall_s_this_call": time.perf_counter() - t0,
-        "wall_s_runs": float(sum(r["wall_s"] for r in records)),
-        "rows": rows,
-    }
+    command = (
+        f"icf bench random --n {n} --seed {seed} --methods {' '.join(methods)} "
+        f"--time-limit {time_limit} --jobs {workers}" + (f" --refine {refine}" if refine else "")
+    )
+    report = {**run_report(command, t0, records), "rows": rows}
     (out / "random.md").write_text(markdown(rows) + "\n")
     (out / "random.json").write_text(json.dumps(report, indent=1) + "\n")
     return report
@@ -228,13 +224,12 @@ def bench_mbm(
     records = [r for r in log.records if r["problem"] in problems and r["method"] in methods]
     rows = summarize(records, group="family")
     overall = summarize(records)
+    command = (
+        f"icf bench mbm {path} --per-family {per_family} --methods {' '.join(methods)} "
+        f"--jobs {workers}"
+    )
     report = {
-        "command": f"icf bench mbm {path} --per-family {per_family} --methods "
-        f"{' '.join(methods)} --jobs {workers}",
-        "device": device_description(),
-        "date": today(),
-        "wall_s_this_call": time.perf_counter() - t0,
-        "wall_s_runs": float(sum(r["wall_s"] for r in records)),
+        **run_report(command, t0, records),
         "families": [f.name for f in families],
         "rows": rows,
         "overall": overall,

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from .report import device_description, today
+from .report import run_report
 from .runs import Job, RunLog, run_jobs, run_method
 
 SCENARIOS = ("static1", "static2", "dynamic1", "dynamic2", "complex")
@@ -270,13 +270,12 @@ def bench_table(
 
     run_jobs(jobs, _Execute(budget), log, workers=workers, desc="bench table", on_record=follow)
     rows = summarize(log.records, pairs)
+    command = (
+        f"icf bench table --successes {successes} --max-attempts {max_attempts} "
+        f"--budget {budget} --jobs {workers}"
+    )
     report = {
-        "command": f"icf bench table --successes {successes} --max-attempts {max_attempts} "
-        f"--budget {budget} --jobs {workers}",
-        "device": device_description(),
-        "date": today(),
-        "wall_s_this_call": time.perf_counter() - t0,
-        "wall_s_runs": float(sum(r["wall_s"] for r in log.records)),
+        **run_report(command, t0, log.records),
         "successes_wanted": successes,
         "max_attempts": max_attempts,
         "global_budget_s": budget,
