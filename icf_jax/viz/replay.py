@@ -177,3 +177,9 @@ def show_agents(
     for name in ("trace", "plan"):
         layers.set_visible(name, False)
     return server
+
+
+def embed(server: viser.ViserServer, height: int = 500) -> None:
+    """The server's current scene (e.g. from :func:`show_agents`) in a Jupyter cell: a snapshot
+    played by viser's scene player, no live connection needed."""
+    server.get_scene_serializer().show(height=height)
