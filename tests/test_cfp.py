@@ -64,9 +64,14 @@ def test_selection_hysteresis_admission_and_deviation(static1):
     assert pool.switches == 2
     # a full pool admits a new agent only in place of one worse than its parent
     pool.last = _evaluation([10.0, 5.0, 4.4, 9.0])
+    assert pool.add(Agent(_agent(world, 0.25, "c").params, "c", parent_cost=8.0)) is None
+    pool.fresh.clear()  # as after an evaluation: the four agents have costs now
     assert pool.add(Agent(_agent(world, 0.25, "c").params, "c", parent_cost=12.0)) is None
     assert pool.add(Agent(_agent(world, 0.25, "c").params, "c", parent_cost=8.0)) == 0
     assert pool.last.cost[0] == np.inf  # not evaluated yet: cannot be selected
+    # a second admission of the round replaces the next worse agent, not the newcomer
+    assert pool.add(Agent(_agent(world, -0.25, "d").params, "d", parent_cost=8.0)) == 3
+    assert pool.slots[0] is not None and pool.slots[0].label == "c"
     # deviation: agents whose last prediction is > 5 cm from the real end effector now go
     q = np.asarray(ij.PANDA_HOME)
     ee = np.asarray(forward_kinematics(world.model, jnp.asarray(q, world.model.dtype)).ee_pos)

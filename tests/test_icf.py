@@ -23,7 +23,9 @@ def static1():
 
 def test_plan_agents_carry_the_extracted_field_vectors(static1):
     sc, world = static1
-    planner = ICFPlanner(world, sc, "rrtconnect", config=PoolConfig(capacity=16, horizon=16))
+    planner = ICFPlanner(
+        world, sc, "rrtconnect", config=PoolConfig(capacity=16, horizon=16), spawn_per_cycle=0
+    )  # the plan's agents alone (creation on encounters: CFP's, tested there)
     try:
         planner.start(initial_state(world.model, sc.q_start))
         ex, path = planner.latest, planner.latest_path
