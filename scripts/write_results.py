@@ -31,6 +31,24 @@ def _header(report: dict) -> str:
     )
 
 
+def _partial(log: Path) -> dict:
+    """A report of the runs in ``log`` alone (a suite that has not finished)."""
+    from icf_jax.bench.runs import RunLog
+    from icf_jax.bench.suite import summarize
+
+    records = RunLog(log).records
+    hosts = sorted({r.get("host", "not recorded") for r in records})
+    return {
+        "command": f"(unfinished: the {len(records)} runs in {log})",
+        "device": "; ".join(hosts),
+        "date": max((r.get("date", "") for r in records), default="") or "2026-12-13",
+        "wall_s_this_call": 0.0,
+        "wall_s_runs": float(sum(r["wall_s"] for r in records)),
+        "rows": summarize(records, group="family"),
+        "overall": summarize(records),
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--table", default="out/bench-table")
@@ -69,9 +87,12 @@ def main() -> None:
         ("bench-mbm", args.mbm, "mbm.json", "MotionBenchMaker (`icf bench mbm`)", 1),
     ):
         path = Path(folder) / name
-        if not path.exists():
+        if path.exists():
+            report = json.loads(path.read_text())
+        elif (Path(folder) / "runs.jsonl").exists():  # an unfinished suite: what has run
+            report = _partial(Path(folder) / "runs.jsonl")
+        else:
             continue
-        report = json.loads(path.read_text())
         lines = [f"### {title}", "", _header(report), ""]
         if groups:
             lines += [suite_markdown(report["rows"], "family/method"), ""]
