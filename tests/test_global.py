@@ -198,3 +198,19 @@ def test_collision_pipeline_validity_agrees_with_the_clearance():
     decided = np.abs(clear - margin) > 1e-3
     np.testing.assert_array_equal(valid[decided], (clear > margin)[decided])
     assert 0 < valid.sum() < len(valid)  # both outcomes occur in the sample
+
+
+def test_joint_limit_round_off_is_clipped_and_excursions_reported():
+    sc = ij.load_scenario("static1")
+    mj = sc.robot.mjmodel()
+    hi = mj.jnt_range[:7, 1]
+    goal = np.asarray(sc.q_goal, dtype=float).copy()
+    goal[0] = hi[0] + 1e-7  # float32 round-off beyond joint 1's limit: planned from the limit
+    q_start = tuple(sc.q_start)
+    res = plan(PlanRequest(sc.robot, sc.obstacles, q_start, tuple(goal), "rrtconnect", 2.0))
+    assert "outside" not in res.status  # judged as any in-bounds goal (it may collide)
+    if res.path is not None:
+        assert res.path[-1, 0] <= hi[0]
+    goal[0] = hi[0] + 1e-3  # a real excursion
+    res = plan(PlanRequest(sc.robot, sc.obstacles, q_start, tuple(goal), "rrtconnect", 2.0))
+    assert res.status == "invalid goal (outside the joint limits)" and res.path is None

@@ -103,9 +103,15 @@ def plan(request: PlanRequest) -> PlanResponse:
             request.planner,
         )
 
-    for name, q in (("start", request.q_start), ("goal", request.q_goal)):
-        if not checker.valid(np.asarray(q)):
+    ends = {}
+    for name, value in (("start", request.q_start), ("goal", request.q_goal)):
+        raw = np.asarray(value, dtype=float)
+        if np.any(raw < lo - 1e-5) or np.any(raw > hi + 1e-5):
+            return response(f"invalid {name} (outside the joint limits)")
+        q = np.clip(raw, lo, hi)  # float32 round-off at a limit is not a reason to fail
+        if not checker.valid(q):
             return response(f"invalid {name}")
+        ends[name] = q
     space = ob.RealVectorStateSpace(n)
     bounds = ob.RealVectorBounds(n)
     for i in range(n):
@@ -123,7 +129,7 @@ def plan(request: PlanRequest) -> PlanResponse:
     setup.setStateValidityChecker(valid)
     start, goal = space.allocState(), space.allocState()
     for i in range(n):
-        start[i], goal[i] = float(request.q_start[i]), float(request.q_goal[i])
+        start[i], goal[i] = float(ends["start"][i]), float(ends["goal"][i])
     setup.setStartAndGoalStates(start, goal)
     si = setup.getSpaceInformation()
     si.setStateValidityCheckingResolution(request.resolution)
