@@ -95,3 +95,32 @@ def test_refine_keeps_unit_vectors_and_lowers_the_cost(small):
     assert exact[0] == pytest.approx(float(trajectory_cost(trace, snap, weights).total))
     smooth = np.asarray(res.smooth)
     assert np.all(np.diff(smooth) < 0), smooth  # small gradient steps: the cost falls each step
+
+
+def test_refiner_adds_an_agent_that_the_pool_finds_cheaper():
+    from icf_jax.agents.pool import Agent, AgentPool, PoolConfig
+    from icf_jax.planners.planner import Refiner
+    from icf_jax.sim.simulate import build_world
+
+    sc = load_scenario("static1")
+    world = build_world(sc, spacing=0.1)
+    pool = AgentPool(world, PoolConfig(capacity=4, horizon=8))
+    rng = np.random.default_rng(2)
+    base = make_params(world.model, world.obstacles.capacity, "cf-fixed", dt=0.05)
+    for i in range(3):
+        field = rng.normal(size=base.field.shape)
+        field /= np.linalg.norm(field, axis=-1, keepdims=True)
+        pool.add(Agent(base.replace(field=jnp.asarray(field, base.field.dtype)), f"a{i}"))
+    state = initial_state(world.model, sc.q_start)
+    ev = pool.evaluate(state)
+    best = pool.select(ev)
+    refiner = Refiner(3, learning_rate=0.01)
+    refiner(pool, state)
+    refined = [i for i, a in enumerate(pool.slots) if a is not None and a.label.startswith("ref")]
+    # small steps: a near-duplicate of its parent, so it took the parent's slot
+    assert len(refined) == refiner.added + refiner.replaced == 1, refiner.gains
+    ev2 = pool.evaluate(state)  # evaluated by the pool like any agent: cheaper than its parent
+    assert ev2.cost[refined[0]] < ev.cost[best]
+    assert refiner.gains[0] == pytest.approx(ev.cost[best] - ev2.cost[refined[0]], rel=1e-3)
+    with pytest.raises(ValueError, match="refinement steps must be >= 1, got 0"):
+        Refiner(0)

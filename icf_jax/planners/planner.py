@@ -89,7 +89,8 @@ class Refiner:
     """``--refine N``: after each evaluation, ``N`` optax steps (Adam, ``learning_rate``) on the
     best agent's field vectors from the real state (:func:`~icf_jax.agents.refine.refine`); if
     that lowers the agent's exact cost, the result joins the pool as a new agent, evaluated with
-    all others in the next cycle."""
+    all others in the next cycle — or, when it is too close to its parent to count as a new agent
+    (the pool's duplicate rule), it takes the parent's place."""
 
     def __init__(self, steps: int, learning_rate: float = 0.02):
         if steps < 1:
@@ -97,6 +98,7 @@ class Refiner:
         self.steps = steps
         self.optimizer = optax.adam(learning_rate)  # one object: one compilation
         self.added = 0
+        self.replaced = 0
         self.gains: list[float] = []  # exact cost of the start minus that of the refined agent
 
     def __call__(self, pool: AgentPool, state: RobotState) -> None:
@@ -117,10 +119,18 @@ class Refiner:
         if not np.isfinite(exact[-1]) or exact[-1] >= exact[0]:
             return
         self.gains.append(float(exact[0] - exact[-1]))
-        child = Agent(res.params, f"refined:{agent.label}", parent_cost=float(exact[-1]))
+        label = agent.label if agent.label.startswith("refined:") else f"refined:{agent.label}"
+        child = Agent(res.params, label, parent_cost=float(exact[-1]))
         if pool.add(child) is not None:
             self.added += 1
+        else:  # a near-duplicate of its parent: refine the parent in place
+            pool.slots[pool.best] = child
+            self.replaced += 1
 
     def summary(self) -> dict[str, Any]:
         gains = np.asarray(self.gains) if self.gains else np.zeros(1)
-        return {"refined_added": self.added, "refine_gain_median": float(np.median(gains))}
+        return {
+            "refined_added": self.added,
+            "refined_in_place": self.replaced,
+            "refine_gain_median": float(np.median(gains)),
+        }
