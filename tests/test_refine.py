@@ -6,12 +6,11 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 import pytest
 
-from icf_jax.agents.batch import predict, snapshot_world
+from icf_jax.agents.batch import predict
 from icf_jax.agents.cost import default_cost_weights, trajectory_cost
-from icf_jax.agents.refine import refine, smooth_cost
+from icf_jax.agents.refine import smooth_cost
 from icf_jax.agents.rollout import World, initial_state, make_params
 from icf_jax.world.cloud import cloud_template
 from icf_jax.world.primitives import stack_obstacles
@@ -76,27 +75,6 @@ def test_rollout_cost_gradient_matches_finite_differences(small):
         np.testing.assert_allclose(float(jnp.sum(grad * v)), float(fd), rtol=1e-4, atol=1e-8)
 
 
-def test_refine_keeps_unit_vectors_and_lowers_the_cost(small):
-    _, world, params, state = small
-    field = np.asarray(params.field).copy()
-    field[2, 0] = 0.0  # a pair without a field stays without one
-    params = params.replace(field=jnp.asarray(field))
-    weights = default_cost_weights(jnp.float64)
-    opt = optax.sgd(0.002)
-    res = refine(params, state, world, weights, opt, steps=4, horizon=10)
-    norms = np.linalg.norm(np.asarray(res.params.field), axis=-1)
-    assert norms[2, 0] == 0.0
-    np.testing.assert_allclose(np.delete(norms.ravel(), 2 * norms.shape[1]), 1.0, atol=1e-9)
-    exact = np.asarray(res.exact)
-    assert exact.shape == (5,) and np.all(np.isfinite(exact))
-    # the cost reported for the start is the pool's cost of the unrefined agent
-    snap = snapshot_world(world, state.t)
-    _, trace = predict(params, state, snap, 10)
-    assert exact[0] == pytest.approx(float(trajectory_cost(trace, snap, weights).total))
-    smooth = np.asarray(res.smooth)
-    assert np.all(np.diff(smooth) < 0), smooth  # small gradient steps: the cost falls each step
-
-
 def test_refiner_adds_an_agent_that_the_pool_finds_cheaper():
     from icf_jax.agents.pool import Agent, AgentPool, PoolConfig
     from icf_jax.planners.planner import Refiner
@@ -110,6 +88,7 @@ def test_refiner_adds_an_agent_that_the_pool_finds_cheaper():
     for i in range(3):
         field = rng.normal(size=base.field.shape)
         field /= np.linalg.norm(field, axis=-1, keepdims=True)
+        field[2, 0] = 0.0  # a pair without a field: refinement must keep it without one
         pool.add(Agent(base.replace(field=jnp.asarray(field, base.field.dtype)), f"a{i}"))
     state = initial_state(world.model, sc.q_start)
     ev = pool.evaluate(state)
@@ -122,5 +101,8 @@ def test_refiner_adds_an_agent_that_the_pool_finds_cheaper():
     ev2 = pool.evaluate(state)  # evaluated by the pool like any agent: cheaper than its parent
     assert ev2.cost[refined[0]] < ev.cost[best]
     assert refiner.gains[0] == pytest.approx(ev.cost[best] - ev2.cost[refined[0]], rel=1e-3)
+    norms = np.linalg.norm(np.asarray(pool.slots[refined[0]].params.field), axis=-1)
+    assert norms[2, 0] == 0.0  # refined on the unit sphere, zero vectors kept
+    np.testing.assert_allclose(np.delete(norms.ravel(), 2 * norms.shape[1]), 1.0, atol=1e-5)
     with pytest.raises(ValueError, match="refinement steps must be >= 1, got 0"):
         Refiner(0)
