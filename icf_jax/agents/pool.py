@@ -182,6 +182,13 @@ class AgentPool:
         self.created += 1
         return slot
 
+    def replace(self, slot: int, agent: Agent) -> None:
+        """Put ``agent`` in an occupied ``slot`` in place of its agent (a refined or updated
+        version of it: no admission rules, its last cost stays until the next evaluation)."""
+        if self.slots[slot] is None:
+            raise ValueError(f"slot {slot} is empty; use add()")
+        self.slots[slot] = agent
+
     def remove(self, slot: int) -> None:
         if self.slots[slot] is not None:
             self.slots[slot] = None

@@ -27,7 +27,7 @@ from jaxtyping import Array, Float
 
 from .._pytree import PyTree
 from .batch import AgentTrace, predict, snapshot_world
-from .cost import CostWeights, trajectory_cost
+from .cost import CostTerms, CostWeights, trajectory_cost
 from .rollout import ControlParams, RobotState, World
 
 
@@ -35,9 +35,14 @@ def smooth_cost(
     trace: AgentTrace, world: World, w: CostWeights, temperature: float = 0.005
 ) -> Float[Array, ""]:
     """:func:`~.cost.trajectory_cost` with the smooth surrogates of the module docstring."""
-    tau = temperature
+    return _smooth_total(trajectory_cost(trace, world, w), trace, w, temperature)
+
+
+def _smooth_total(
+    exact: CostTerms, trace: AgentTrace, w: CostWeights, tau: float
+) -> Float[Array, ""]:
+    """The smooth total from the exact terms (so a caller needing both computes them once)."""
     c = trace.clearance
-    exact = trajectory_cost(trace, world, w)
     soft_min = -tau * jax.nn.logsumexp(-c / tau)
     safety = w.k_safe / jnp.maximum(soft_min, 1e-3)
     hit = jax.nn.sigmoid(-c / tau)
@@ -80,8 +85,8 @@ def refine(
 
     def costs(field):
         _, trace = predict(params.replace(field=field), start, snap, horizon)
-        exact = trajectory_cost(trace, snap, weights).total
-        return smooth_cost(trace, snap, weights, temperature), exact
+        exact = trajectory_cost(trace, snap, weights)
+        return _smooth_total(exact, trace, weights, temperature), exact.total
 
     grad_fn = jax.value_and_grad(costs, has_aux=True)
 

@@ -105,15 +105,13 @@ def _random_scenario(seed: int, time_limit: float):
     return random_scenario(seed, time_limit=time_limit)
 
 
-class _RandomJob:
-    def __init__(self, time_limit: float, budget: float, refine: int):
-        self.time_limit, self.budget, self.refine = time_limit, budget, refine
-
-    def __call__(self, method: str, problem: str, seed: int) -> dict[str, Any]:
-        scenario = _random_scenario(int(problem.removeprefix("random")), self.time_limit)
-        record = run_method(method, scenario, seed, self.budget, self.refine)
-        record.update(problem=problem, family="random")
-        return record
+def _random_job(
+    method: str, problem: str, seed: int, time_limit: float, budget: float, refine: int
+) -> dict[str, Any]:
+    scenario = _random_scenario(int(problem.removeprefix("random")), time_limit)
+    record = run_method(method, scenario, seed, budget, refine)
+    record.update(problem=problem, family="random")
+    return record
 
 
 def bench_random(
@@ -140,7 +138,7 @@ def bench_random(
     label = {m: f"{m}+refine{refine}" if refine else m for m in methods}
     jobs = [(m, p, 0) for p in problems for m in methods if (label[m], p, 0) not in done]
     t0 = time.perf_counter()
-    job = _RandomJob(time_limit, budget, refine)
+    job = functools.partial(_random_job, time_limit=time_limit, budget=budget, refine=refine)
     run_jobs(jobs, job, log, workers=workers, desc="bench random")
     wanted = set(label.values()) | set(methods)
     records = [r for r in log.records if r["problem"] in problems and r["method"] in wanted]
@@ -163,21 +161,19 @@ def _mbm_robot(urdf: str):
     return mbm_panda(urdf)
 
 
-class _MBMJob:
-    def __init__(self, root: str, urdf: str, budget: float):
-        self.root, self.urdf, self.budget = root, urdf, budget
+def _mbm_job(
+    method: str, problem: str, seed: int, root: str, urdf: str, budget: float
+) -> dict[str, Any]:
+    from ..world.mbm import load_mbm_problem
 
-    def __call__(self, method: str, problem: str, seed: int) -> dict[str, Any]:
-        from ..world.mbm import load_mbm_problem
-
-        family, number = problem.split("/")
-        folder = Path(self.root) / family
-        scene = folder / f"{number}.yaml"
-        request = folder / f"{number.replace('scene', 'request', 1)}.yaml"
-        scenario = load_mbm_problem(scene, request, _mbm_robot(self.urdf))
-        record = run_method(method, scenario, seed, self.budget)
-        record.update(problem=problem, family=family)
-        return record
+    family, number = problem.split("/")
+    folder = Path(root) / family
+    scene = folder / f"{number}.yaml"
+    request = folder / f"{number.replace('scene', 'request', 1)}.yaml"
+    scenario = load_mbm_problem(scene, request, _mbm_robot(urdf))
+    record = run_method(method, scenario, seed, budget)
+    record.update(problem=problem, family=family)
+    return record
 
 
 def default_mbm_urdf(problems: str | os.PathLike[str]) -> Path:
@@ -220,7 +216,8 @@ def bench_mbm(
     done = log.done()
     jobs = [(m, p, 0) for p in problems for m in methods if (m, p, 0) not in done]
     t0 = time.perf_counter()
-    run_jobs(jobs, _MBMJob(str(root), str(urdf), budget), log, workers=workers, desc="bench mbm")
+    job = functools.partial(_mbm_job, root=str(root), urdf=str(urdf), budget=budget)
+    run_jobs(jobs, job, log, workers=workers, desc="bench mbm")
     records = [r for r in log.records if r["problem"] in problems and r["method"] in methods]
     rows = summarize(records, group="family")
     overall = summarize(records)

@@ -13,6 +13,7 @@ the runs themselves go to ``runs.jsonl`` there (resumable).
 from __future__ import annotations
 
 import csv
+import functools
 import json
 import time
 from collections.abc import Sequence
@@ -93,14 +94,6 @@ def _execute(method: str, problem: str, seed: int, budget: float) -> dict[str, A
     record = run_method(method, load_scenario(problem), seed, budget)
     record["problem"] = problem
     return record
-
-
-class _Execute:  # picklable partial of _execute with the planning budget
-    def __init__(self, budget: float):
-        self.budget = budget
-
-    def __call__(self, method: str, problem: str, seed: int) -> dict[str, Any]:
-        return _execute(method, problem, seed, self.budget)
 
 
 def _fmt(x: float | None, digits: int = 2) -> str:
@@ -268,7 +261,14 @@ def bench_table(
             return [(cell[0], cell[1], s[1] - 1)]
         return []
 
-    run_jobs(jobs, _Execute(budget), log, workers=workers, desc="bench table", on_record=follow)
+    run_jobs(
+        jobs,
+        functools.partial(_execute, budget=budget),
+        log,
+        workers=workers,
+        desc="bench table",
+        on_record=follow,
+    )
     rows = summarize(log.records, pairs)
     command = (
         f"icf bench table --successes {successes} --max-attempts {max_attempts} "

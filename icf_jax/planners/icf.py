@@ -197,8 +197,11 @@ class ICFPlanner:
         for i, agent in enumerate(self.pool.slots):
             if agent is not None:
                 gain = jnp.maximum(agent.params.k_posture, self.posture_gain)
-                self.pool.slots[i] = dataclasses.replace(
-                    agent, params=agent.params.replace(q_posture=end, k_posture=gain)
+                self.pool.replace(
+                    i,
+                    dataclasses.replace(
+                        agent, params=agent.params.replace(q_posture=end, k_posture=gain)
+                    ),
                 )
         b_best = np.asarray(p_best.field)
         b_a1 = np.where(np.asarray(ex.valid1)[..., None], np.asarray(ex.b1), b_best)

@@ -124,7 +124,7 @@ class Refiner:
         if pool.add(child) is not None:
             self.added += 1
         else:  # a near-duplicate of its parent: refine the parent in place
-            pool.slots[pool.best] = child
+            pool.replace(pool.best, child)
             self.replaced += 1
 
     def summary(self) -> dict[str, Any]:
