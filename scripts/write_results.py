@@ -1,19 +1,25 @@
 """Copy the benchmark reports from their output folders into docs/results.md.
 
     python scripts/write_results.py [--table out/bench-table] [--random out/bench-random] \
-        [--mbm out/bench-mbm]
+        [--mbm out/bench-mbm] [--refine out/bench-refine]
 
 Each suite's section (``<!-- bench-SUITE:begin -->`` ... ``end``) is replaced by its report: the
 command that made it, machine, date and wall time, then the tables; the table's path figure goes to
 docs/img/bench_paths.png. Sections of suites whose folder has no report are left as they are.
+``--refine`` is a randomized suite run twice into one folder, without and with ``--refine N``:
+its section pairs the two by scene. Every suite's runs (metrics, no paths) are also copied to
+docs/data/SUITE-runs.csv, which notebooks/05_benchmarks.ipynb reads.
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import shutil
 from pathlib import Path
+
+import numpy as np
 
 from icf_jax.bench.report import update_section
 from icf_jax.bench.suite import markdown as suite_markdown
@@ -49,11 +55,105 @@ def _partial(log: Path) -> dict:
     }
 
 
+RUN_COLUMNS = (
+    "problem",
+    "family",
+    "scenario",
+    "method",
+    "seed",
+    "success",
+    "cause",
+    "duration",
+    "path_length",
+    "min_clearance",
+    "iteration_ms_median",
+    "wall_s",
+    "host",
+)
+PLANNER_COLUMNS = ("best_cost_median", "cycle_ms_median", "refined_added", "refined_in_place")
+
+
+def export_runs(log: Path, suite: str) -> Path:
+    """The runs of ``log`` as docs/data/SUITE-runs.csv (one row per run, no trajectories)."""
+    from icf_jax.bench.runs import RunLog
+
+    path = DOCS / "data" / f"{suite}-runs.csv"
+    path.parent.mkdir(exist_ok=True)
+    with path.open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(RUN_COLUMNS + PLANNER_COLUMNS)
+        for r in RunLog(log).records:
+            planner = r.get("planner") or {}
+            writer.writerow(
+                [r.get(c, "") for c in RUN_COLUMNS] + [planner.get(c, "") for c in PLANNER_COLUMNS]
+            )
+    return path
+
+
+def _mean(values: list) -> str:
+    values = [v for v in values if v is not None]
+    return f"{np.mean(values):.2f}" if values else "-"
+
+
+def refine_section(log: Path) -> str:
+    """Pairs each method M with M+refineN over the scenes both ran (the same seeds)."""
+    from icf_jax.bench.runs import RunLog
+    from icf_jax.bench.suite import summarize
+
+    records = RunLog(log).records
+    by = {(r["method"], r["problem"]): r for r in records}
+    lines = [
+        "| method | scenes | success without | success with | only without | only with "
+        "| duration [s] without / with | length [m] without / with | selected agent's "
+        "predicted cost, median, without / with | agent cycle [ms] without / with |",
+        "|---|---:|---:|---:|---:|---:|---|---|---|---|",
+    ]
+    for refined in sorted({r["method"] for r in records if "+refine" in r["method"]}):
+        plain = refined.split("+refine")[0]
+        scenes = sorted({p for m, p in by if m == refined} & {p for m, p in by if m == plain})
+        a = [by[(plain, p)] for p in scenes]
+        b = [by[(refined, p)] for p in scenes]
+        both = [(x, y) for x, y in zip(a, b, strict=True) if x["success"] and y["success"]]
+
+        def col(rs: list, key: str) -> list:
+            return [(r.get("planner") or {}).get(key) for r in rs]
+
+        lines.append(
+            f"| {plain} vs {refined} | {len(scenes)} | {sum(r['success'] for r in a)} "
+            f"| {sum(r['success'] for r in b)} "
+            f"| {sum(x['success'] and not y['success'] for x, y in zip(a, b, strict=True))} "
+            f"| {sum(y['success'] and not x['success'] for x, y in zip(a, b, strict=True))} "
+            f"| {_mean([x['duration'] for x, _ in both])} / "
+            f"{_mean([y['duration'] for _, y in both])} "
+            f"| {_mean([x['path_length'] for x, _ in both])} / "
+            f"{_mean([y['path_length'] for _, y in both])} "
+            f"| {np.nanmedian(np.array(col(a, 'best_cost_median'), float)):.2f} / "
+            f"{np.nanmedian(np.array(col(b, 'best_cost_median'), float)):.2f} "
+            f"| {np.median(np.array(col(a, 'cycle_ms_median'), float)):.0f} / "
+            f"{np.median(np.array(col(b, 'cycle_ms_median'), float)):.0f} |"
+        )
+    report = json.loads((log.parent / "random.json").read_text())
+    return "\n".join(
+        [
+            "### Gradient refinement (`icf bench random`, without and with `--refine`)",
+            "",
+            _header(report),
+            "The same scenes and seeds without and with refinement; durations and lengths are "
+            "means over the scenes both solved.",
+            "",
+            *lines,
+            "",
+            suite_markdown(summarize(records)),
+        ]
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--table", default="out/bench-table")
     parser.add_argument("--random", default="out/bench-random")
     parser.add_argument("--mbm", default="out/bench-mbm")
+    parser.add_argument("--refine", default="out/bench-refine")
     args = parser.parse_args()
     doc = DOCS / "results.md"
     table = Path(args.table) / "table.json"
@@ -76,6 +176,8 @@ def main() -> None:
         )
         update_section(doc, "bench-table", body, TITLE)
         shutil.copy(Path(args.table) / "paths.png", DOCS / "img" / "bench_paths.png")
+        (DOCS / "data").mkdir(exist_ok=True)
+        shutil.copy(table, DOCS / "data" / "table.json")
     for key, folder, name, title, groups in (
         (
             "bench-random",
@@ -100,6 +202,17 @@ def main() -> None:
         else:
             lines.append(suite_markdown(report["rows"]))
         update_section(doc, key, "\n".join(lines), TITLE)
+    refine_log = Path(args.refine) / "runs.jsonl"
+    if (refine_log.parent / "random.json").exists():
+        update_section(doc, "bench-refine", refine_section(refine_log), TITLE)
+    for suite, folder in (
+        ("table", args.table),
+        ("random", args.random),
+        ("mbm", args.mbm),
+        ("refine", args.refine),
+    ):
+        if (Path(folder) / "runs.jsonl").exists():
+            print(f"wrote {export_runs(Path(folder) / 'runs.jsonl', suite)}")
     print(f"wrote {doc}")
 
 

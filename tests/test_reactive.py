@@ -6,6 +6,7 @@ import json
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 import pytest
 from conftest import assert_close, run_icf
@@ -98,6 +99,13 @@ def test_static2_defeats_a_reactive_method_and_says_how():
     assert not result.success
     assert result.reason in ("stalled", "collision")  # local minimum or collision (the paper)
     assert result.final_position_error > 0.01
+    # a run that ends without reaching the goal still records every state it reached, aligned
+    assert len(result.t) == len(result.q) == len(result.ee_pos) == len(result.clearance)
+    mj = ij.panda_mjmodel()
+    data = mujoco.MjData(mj)
+    data.qpos[:] = result.q[-1]
+    mujoco.mj_kinematics(mj, data)
+    assert_close(result.ee_pos[-1], data.site_xpos[mj.site("ee").id], 1e-5)
 
 
 def test_controller_rejects_bad_input_and_never_returns_nan():

@@ -129,6 +129,7 @@ class AgentPool:
         self.created = 0
         self.deleted = 0
         self.switches = 0
+        self.best_costs: list[float] = []  # the selected agent's predicted cost, every cycle
 
     # -- membership ---------------------------------------------------------------------------
     @property
@@ -264,6 +265,7 @@ class AgentPool:
             self.best = candidate
             self.switches += 1
         assert self.best is not None
+        self.best_costs.append(float(ev.cost[self.best]))
         return self.best
 
     def best_params(self, dt: float) -> ControlParams:
@@ -300,4 +302,6 @@ def pool_summary(pool: AgentPool, cycle_ms: list[float]) -> dict:
         "best_switches": pool.switches,
         "cycle_ms_median": float(np.median(ms)),
         "cycle_ms_max": float(np.max(ms)),
+        # the predicted cost of the selected agent, median over the cycles
+        "best_cost_median": float(np.median(pool.best_costs)) if pool.best_costs else None,
     }

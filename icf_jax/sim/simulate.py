@@ -47,6 +47,7 @@ from ..agents.rollout import (
 )
 from ..planners.planner import Decision, FixedPlanner, Planner
 from ..planners.reactive import reactive_params
+from ..robot.kinematics import end_effector_position
 from ..robot.so3 import rotation_error
 from ..world.cloud import cloud_template, sample_surface
 from ..world.primitives import stack_obstacles
@@ -62,7 +63,8 @@ STALL_ROTATION = 2e-3  # rad
 
 @dataclasses.dataclass
 class RunResult:
-    """Outcome and metrics of one simulated run (SI units; times of commands in ms)."""
+    """Outcome and metrics of one simulated run (SI units; times of commands in ms). ``t``,
+    ``q``, ``ee_pos`` and ``clearance`` have one row per state reached, the start included."""
 
     scenario: str
     method: str
@@ -208,6 +210,9 @@ class _Loop:
 
     def result(self, method: str, mode: str, planner: dict, misses: int | None) -> RunResult:
         model = self.world.model
+        if len(self.ees) < len(self.ts):  # the run ended at a state no command started from
+            q_last = jnp.asarray(self.qs[-1], model.dtype)
+            self.ees.append(np.asarray(end_effector_position(model, q_last), np.float64))
         q_arr = np.array(self.qs)
         ee_arr = np.array(self.ees) if self.ees else np.zeros((0, 3))
         margin = 0.02
