@@ -1,13 +1,24 @@
 """Process-wide JAX settings for low per-call latency on CPU (the real-robot control loop).
 
-A control command is a jitted call of about 0.1 ms. At that size, handing work to XLA's worker
-threads costs more than it gains on a small machine (measured on a 2-core VM: the thread hand-off
-of async dispatch 15-20 us; multi-threaded Eigen matrix products and concurrently scheduled
-kernels up to ~100 us of waiting per call). :func:`configure_low_latency` turns these off:
-``jax_cpu_enable_async_dispatch = False`` and the XLA flags ``--xla_cpu_multi_thread_eigen=false
---xla_cpu_enable_concurrency_optimized_scheduler=false``. Large elementwise loops are still split
-over the cores. Call it before the first JAX computation of the process (the XLA flags are read
-when the CPU backend starts); ``icf run`` and ``scripts/bench_control.py`` do.
+A control command is a jitted call of well under 0.1 ms. At that size, handing work to other
+threads costs more than it gains (measured on a 2-core VM): the thread hand-off of async dispatch
+15-20 us; multi-threaded Eigen products and concurrently scheduled kernels up to ~100 us of
+waiting per call; XLA splitting one kernel's loop over its intra-op worker threads 0.03-0.05 ms
+per command (0.075 ms with one worker against 0.10-0.13 ms with two, 1000 cloud points).
+:func:`configure_low_latency` turns all three off:
+
+- ``jax_cpu_enable_async_dispatch = False`` (the call runs on the calling thread);
+- the XLA flags ``--xla_cpu_multi_thread_eigen=false
+  --xla_cpu_enable_concurrency_optimized_scheduler=false``;
+- one intra-op worker: XLA sizes that pool by the CPU affinity of the thread that starts the CPU
+  backend, so the backend is started while this thread is pinned to one core, and the affinity
+  is restored at once. Computations then run on the calling thread, on whichever core the OS
+  gives it; threads started later (the planner's) keep every core. Batched agent rollouts lose
+  nothing measurable by it (16 agents x 40 steps x 1000 points: 105 vs 103 ms).
+
+Call it before the first JAX computation of the process (the flags and the pool are fixed when
+the CPU backend starts; a later call raises); ``icf run``, ``icf viz``, the benchmark workers and
+``scripts/bench_control.py`` do.
 """
 
 from __future__ import annotations
@@ -15,17 +26,37 @@ from __future__ import annotations
 import os
 
 import jax
+from jax._src import xla_bridge
 
 LOW_LATENCY_XLA_FLAGS = (
     "--xla_cpu_multi_thread_eigen=false",
     "--xla_cpu_enable_concurrency_optimized_scheduler=false",
 )
+_configured = False
 
 
 def configure_low_latency() -> None:
-    """Apply the low-latency CPU settings (idempotent; keeps flags the user set)."""
+    """Apply the low-latency CPU settings (idempotent; keeps XLA flags the user set)."""
+    global _configured
+    if _configured:
+        return
+    if xla_bridge.backends_are_initialized():
+        raise RuntimeError(
+            "configure_low_latency() must be called before the first JAX computation of the "
+            "process: the CPU backend has started, and its threads and flags are fixed"
+        )
     flags = os.environ.get("XLA_FLAGS", "").split()
     names = {f.split("=")[0] for f in flags}
     flags += [f for f in LOW_LATENCY_XLA_FLAGS if f.split("=")[0] not in names]
     os.environ["XLA_FLAGS"] = " ".join(flags)
     jax.config.update("jax_cpu_enable_async_dispatch", False)
+    if hasattr(os, "sched_getaffinity"):  # Linux: start the backend with one intra-op worker
+        cores = os.sched_getaffinity(0)
+        os.sched_setaffinity(0, {min(cores)})
+        try:
+            jax.devices("cpu")
+        finally:
+            os.sched_setaffinity(0, cores)
+    else:
+        jax.devices("cpu")
+    _configured = True

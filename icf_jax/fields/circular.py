@@ -294,9 +294,12 @@ def cp_forces_rigid(
     w_cf = maskf * k_cf * jnp.minimum(inv, 1.0 / MIN_DISTANCE)
     w_r = amp * inv
     hi = jax.lax.Precision.HIGHEST
-    # One matrix product: the weights (3 per control point, plus a row of ones) masked per
-    # obstacle, (rows x j, n) @ (n, 10 features [n, x_o, 1, v_o]); the row of ones gives each
-    # obstacle's point count and velocity sum (all its points share it in a rigid cloud).
+    # One product over the points: the weights (3 per control point, plus a row of ones) against
+    # the features [n, x_o, 1, v_o] of every point masked per obstacle, (rows, n) x (n, j, 10);
+    # the row of ones gives each obstacle's point count and velocity sum (all its points share
+    # it in a rigid cloud). As a three-operand einsum XLA masks the (n, 10) features rather than
+    # the (rows, n) weights: measured 0.11 -> 0.09 ms for the whole command at 1000 points (and
+    # 0.33 -> 0.20 ms at 4000) on a 2-core CPU.
     per_point = jnp.concatenate(
         [cloud.normals, cloud.points, jnp.ones_like(cloud.points[:, :1]), cloud.velocities], 1
     )
@@ -304,8 +307,7 @@ def cp_forces_rigid(
     weights = jnp.concatenate(
         [jnp.stack([w_cf, w_r, maskf]).reshape(-1, num_points), jnp.ones((1, num_points), dtype)]
     )
-    per_obstacle = (weights[:, None, :] * onehot.T[None]).reshape(-1, num_points)
-    sums = jnp.dot(per_obstacle, per_point, precision=hi).reshape(-1, num_obstacles, 10)
+    sums = jnp.einsum("rn,nj,nf->rjf", weights, onehot, per_point, precision=hi)
     per_cp = sums[: 3 * k].reshape(3, k, num_obstacles, 10)
     s_n = per_cp[0, :, :, 0:3]  # sum w_cf n
     r1, r0 = per_cp[1, :, :, 3:6], per_cp[1, :, :, 6]  # sum w_r x_o, sum w_r

@@ -1,0 +1,70 @@
+"""configure_low_latency: computations run on the calling thread (one intra-op worker, no async
+dispatch), the caller's CPU affinity is left as it was, and a late call is an error, not a
+silent no-op. Each case runs in a fresh interpreter (the settings are fixed per process)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="uses /proc")
+
+
+def _python(code: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-c", textwrap.dedent(code)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+
+
+def test_work_runs_on_the_calling_thread_and_affinity_is_kept():
+    result = _python(
+        """
+        import os
+        import icf_jax as ij
+        before = os.sched_getaffinity(0)
+        ij.configure_low_latency()
+        ij.configure_low_latency()  # idempotent
+        assert os.sched_getaffinity(0) == before, (os.sched_getaffinity(0), before)
+        import jax, jax.numpy as jnp
+
+        def ticks():
+            out = {}
+            for t in os.listdir("/proc/self/task"):
+                stat = open(f"/proc/self/task/{t}/stat").read().rsplit(")", 1)[1].split()
+                out[int(t)] = int(stat[11]) + int(stat[12])  # utime + stime
+            return out
+
+        f = jax.jit(lambda x: jnp.exp(jnp.sin(x) * 3.0).sum())
+        x = jnp.ones((2000, 2000))
+        f(x).block_until_ready()  # compile outside the measurement
+        start = ticks()
+        for _ in range(150):
+            f(x).block_until_ready()
+        end = ticks()
+        used = {t: end[t] - start.get(t, 0) for t in end}
+        main = used.pop(os.getpid())
+        print(main, sum(used.values()))
+        assert main > 0 and sum(used.values()) <= 0.1 * main, (main, used)
+        """
+    )
+    assert result.returncode == 0, result.stdout + result.stderr
+
+
+def test_a_call_after_the_first_computation_raises():
+    result = _python(
+        """
+        import jax.numpy as jnp
+        import icf_jax as ij
+        jnp.zeros(3).block_until_ready()
+        ij.configure_low_latency()
+        """
+    )
+    assert result.returncode != 0
+    assert "must be called before the first JAX computation" in result.stderr
