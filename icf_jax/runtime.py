@@ -32,13 +32,12 @@ LOW_LATENCY_XLA_FLAGS = (
     "--xla_cpu_multi_thread_eigen=false",
     "--xla_cpu_enable_concurrency_optimized_scheduler=false",
 )
-_configured = False
+_state = {"configured": False}
 
 
 def configure_low_latency() -> None:
     """Apply the low-latency CPU settings (idempotent; keeps XLA flags the user set)."""
-    global _configured
-    if _configured:
+    if _state["configured"]:
         return
     if xla_bridge.backends_are_initialized():
         raise RuntimeError(
@@ -59,4 +58,4 @@ def configure_low_latency() -> None:
             os.sched_setaffinity(0, cores)
     else:
         jax.devices("cpu")
-    _configured = True
+    _state["configured"] = True

@@ -9,6 +9,7 @@ Reactive methods decide once; agent-based methods (CFP, ICF) decide every agent 
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Any, Protocol
 
 import numpy as np
@@ -85,6 +86,14 @@ def agent_decision(
     )
 
 
+@functools.lru_cache(maxsize=8)
+def _adam(learning_rate: float) -> optax.GradientTransformation:
+    """One optimizer object per learning rate for the process: ``refine`` takes the optimizer as
+    a static argument, so a new object would compile it again for every planner (every run of a
+    benchmark: measured ~9 s of a 17 s run)."""
+    return optax.adam(learning_rate)
+
+
 class Refiner:
     """``--refine N``: after each evaluation, ``N`` optax steps (Adam, ``learning_rate``) on the
     best agent's field vectors from the real state (:func:`~icf_jax.agents.refine.refine`); if
@@ -96,7 +105,7 @@ class Refiner:
         if steps < 1:
             raise ValueError(f"refinement steps must be >= 1, got {steps}")
         self.steps = steps
-        self.optimizer = optax.adam(learning_rate)  # one object: one compilation
+        self.optimizer = _adam(learning_rate)
         self.added = 0
         self.replaced = 0
         self.gains: list[float] = []  # exact cost of the start minus that of the refined agent
