@@ -138,8 +138,10 @@ def refine_section(log: Path) -> str:
             "### Gradient refinement (`icf bench random`, without and with `--refine`)",
             "",
             _header(report),
-            "The same scenes and seeds without and with refinement; durations and lengths are "
-            "means over the scenes both solved.",
+            "The same scenes and seeds run twice into one folder, without and with refinement "
+            "(the plain runs by the same command without `--refine`); durations and lengths are "
+            "means over the scenes both solved; the predicted cost is the median over a run's "
+            "agent cycles of the selected agent's cost, then the median over the runs.",
             "",
             *lines,
             "",
