@@ -49,13 +49,13 @@ def configure_low_latency() -> None:
     flags += [f for f in LOW_LATENCY_XLA_FLAGS if f.split("=")[0] not in names]
     os.environ["XLA_FLAGS"] = " ".join(flags)
     jax.config.update("jax_cpu_enable_async_dispatch", False)
-    if hasattr(os, "sched_getaffinity"):  # Linux: start the backend with one intra-op worker
-        cores = os.sched_getaffinity(0)
+    # Linux: start the backend pinned to one core (one intra-op worker), then unpin
+    cores = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+    if cores is not None:
         os.sched_setaffinity(0, {min(cores)})
-        try:
-            jax.devices("cpu")
-        finally:
-            os.sched_setaffinity(0, cores)
-    else:
+    try:
         jax.devices("cpu")
+    finally:
+        if cores is not None:
+            os.sched_setaffinity(0, cores)
     _state["configured"] = True

@@ -111,26 +111,28 @@ def refine_section(log: Path) -> str:
     for refined in sorted({r["method"] for r in records if "+refine" in r["method"]}):
         plain = refined.split("+refine")[0]
         scenes = sorted({p for m, p in by if m == refined} & {p for m, p in by if m == plain})
-        a = [by[(plain, p)] for p in scenes]
-        b = [by[(refined, p)] for p in scenes]
-        both = [(x, y) for x, y in zip(a, b, strict=True) if x["success"] and y["success"]]
+        pairs = [(by[(plain, p)], by[(refined, p)]) for p in scenes]
+        both = [(x, y) for x, y in pairs if x["success"] and y["success"]]
 
-        def col(rs: list, key: str) -> list:
-            return [(r.get("planner") or {}).get(key) for r in rs]
+        def arms(stat, rows: list = pairs) -> str:  # "without / with"
+            return f"{stat([x for x, _ in rows])} / {stat([y for _, y in rows])}"
+
+        def planner(key: str, agg, digits: int):
+            def stat(rs: list) -> str:
+                values = np.array([(r.get("planner") or {}).get(key) for r in rs], float)
+                return f"{agg(values):.{digits}f}"
+
+            return stat
 
         lines.append(
-            f"| {plain} vs {refined} | {len(scenes)} | {sum(r['success'] for r in a)} "
-            f"| {sum(r['success'] for r in b)} "
-            f"| {sum(x['success'] and not y['success'] for x, y in zip(a, b, strict=True))} "
-            f"| {sum(y['success'] and not x['success'] for x, y in zip(a, b, strict=True))} "
-            f"| {_mean([x['duration'] for x, _ in both])} / "
-            f"{_mean([y['duration'] for _, y in both])} "
-            f"| {_mean([x['path_length'] for x, _ in both])} / "
-            f"{_mean([y['path_length'] for _, y in both])} "
-            f"| {np.nanmedian(np.array(col(a, 'best_cost_median'), float)):.2f} / "
-            f"{np.nanmedian(np.array(col(b, 'best_cost_median'), float)):.2f} "
-            f"| {np.median(np.array(col(a, 'cycle_ms_median'), float)):.0f} / "
-            f"{np.median(np.array(col(b, 'cycle_ms_median'), float)):.0f} |"
+            f"| {plain} vs {refined} | {len(scenes)} "
+            f"| {sum(x['success'] for x, _ in pairs)} | {sum(y['success'] for _, y in pairs)} "
+            f"| {sum(x['success'] and not y['success'] for x, y in pairs)} "
+            f"| {sum(y['success'] and not x['success'] for x, y in pairs)} "
+            f"| {arms(lambda rs: _mean([r['duration'] for r in rs]), both)} "
+            f"| {arms(lambda rs: _mean([r['path_length'] for r in rs]), both)} "
+            f"| {arms(planner('best_cost_median', np.nanmedian, 2))} "
+            f"| {arms(planner('cycle_ms_median', np.median, 0))} |"
         )
     report = json.loads((log.parent / "random.json").read_text())
     return "\n".join(
