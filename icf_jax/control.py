@@ -25,15 +25,42 @@ from .robot.kinematics import forward_kinematics, jacobians
 from .robot.model import RobotModel
 
 
+@jax.custom_jvp
+def _det(a: Float[Array, "m m"]) -> Float[Array, ""]:
+    """det(a) from one LU factorisation (product of U's diagonal, sign from the pivots), with
+    JAX's tangent rule (``jnp.linalg.det``'s, finite at singular matrices). The primal is
+    explicit products: ``jnp.linalg.det`` adds five reduction kernels to every command."""
+    lu, pivots, _ = jax.lax.linalg.lu(a)
+    size = a.shape[0]
+    swaps = sum((pivots[i] != i).astype(jnp.int32) for i in range(size))
+    product = lu[0, 0]
+    for i in range(1, size):
+        product = product * lu[i, i]
+    return jnp.where(swaps % 2 == 1, -product, product)
+
+
+@_det.defjvp
+def _det_jvp(primals: tuple[Array], tangents: tuple[Array]) -> tuple[Array, Array]:
+    return jax.jvp(jnp.linalg.det, primals, tangents)
+
+
 def damped_pinv(
     jac: Float[Array, "m n"], lambda_0: Float[Array, ""], m_0: Float[Array, ""]
 ) -> Float[Array, "n m"]:
-    """Singularity-robust pseudo-inverse of ``jac`` (finite at singular poses)."""
+    """Singularity-robust pseudo-inverse of ``jac`` (finite at singular poses).
+
+    J J^T + (lambda^2 + 1e-9) I is symmetric positive definite, so the inverse is two
+    triangular solves on its Cholesky factor."""
     jjt = jac @ jac.T
-    manip_sq = jnp.maximum(jnp.linalg.det(jjt), 0.0)  # m^2, no sqrt: finite gradient at 0
+    manip_sq = jnp.maximum(_det(jjt), 0.0)  # m^2, no sqrt: finite gradient at 0
     lam2 = jnp.where(manip_sq < m_0**2, lambda_0**2 * (1.0 - manip_sq / m_0**2), 0.0)
     eye = jnp.eye(jac.shape[0], dtype=jac.dtype)
-    return jac.T @ jnp.linalg.solve(jjt + (lam2 + 1e-9) * eye, eye)
+    chol = jax.lax.linalg.cholesky(jjt + (lam2 + 1e-9) * eye, symmetrize_input=False)
+    half = jax.lax.linalg.triangular_solve(chol, jac, left_side=True, lower=True)  # L^-1 J
+    # J^T (L L^T)^-1 = (L^-T L^-1 J)^T
+    return jax.lax.linalg.triangular_solve(
+        chol, half, left_side=True, lower=True, transpose_a=True
+    ).T
 
 
 def joint_limit_acceleration(
@@ -58,7 +85,10 @@ def limit_command(
     dt: Float[Array, ""],
 ) -> Float[Array, " n"]:
     """Scale ``qd`` into the velocity limits, then stop joints that would leave their range."""
-    scale = jnp.minimum(1.0, jnp.min(dq_max / jnp.maximum(jnp.abs(qd), 1e-12)))
+    ratio = dq_max / jnp.maximum(jnp.abs(qd), 1e-12)
+    scale = jnp.ones((), qd.dtype)
+    for i in range(qd.shape[0]):  # explicit minimum: no reduction kernel
+        scale = jnp.minimum(scale, ratio[i])
     qd = qd * scale
     q_next = q + qd * dt
     lo = jnp.where(jnp.isfinite(q_lower), q_lower, q_next)

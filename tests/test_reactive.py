@@ -13,8 +13,9 @@ from conftest import assert_close, run_icf
 
 import icf_jax as ij
 from icf_jax.agents.rollout import control_command, make_params
-from icf_jax.control import damped_pinv, joint_command, limit_command
+from icf_jax.control import _det, damped_pinv, joint_command, limit_command
 from icf_jax.planners.reactive import Controller
+from icf_jax.robot.so3 import rotation_error
 from icf_jax.sim.simulate import build_world, simulate
 from icf_jax.world.cloud import cloud_at
 
@@ -29,6 +30,52 @@ def test_damped_pinv_is_pinv_away_from_singularities_and_finite_at_them():
     pinv = damped_pinv(js, 0.1, 0.01)
     grad = jax.grad(lambda j: jnp.sum(damped_pinv(j, 0.1, 0.01)))(js)
     assert np.all(np.isfinite(np.asarray(pinv))) and np.all(np.isfinite(np.asarray(grad)))
+
+
+def test_damped_pinv_matches_numpy_damped_formula_near_singularities():
+    """J^T (J J^T + lambda^2 I)^-1 with Nakamura's lambda^2, term by term in NumPy/float64."""
+    model = ij.panda(dtype=jnp.float64)
+    lambda_0, m_0 = 0.1, 0.05
+    for q in [np.zeros(7), np.array([0, 0.05, 0, -0.1, 0, 0.2, 0]), ij.PANDA_HOME]:
+        jac = np.asarray(ij.jacobians(model, ij.forward_kinematics(model, q)).ee)
+        jjt = jac @ jac.T
+        m2 = max(np.linalg.det(jjt), 0.0)
+        lam2 = lambda_0**2 * (1 - m2 / m_0**2) if m2 < m_0**2 else 0.0
+        ref = jac.T @ np.linalg.inv(jjt + (lam2 + 1e-9) * np.eye(6))
+        assert_close(damped_pinv(jnp.asarray(jac), lambda_0, m_0), ref, 1e-6)
+
+
+def test_det_matches_numpy_and_keeps_jax_tangent_rule():
+    rng = np.random.default_rng(3)
+    for a in [rng.normal(size=(6, 6)), rng.normal(size=(6, 6))[[1, 0, 2, 3, 5, 4]], np.eye(6)]:
+        assert_close(_det(jnp.asarray(a)), np.linalg.det(a), 1e-9)
+        assert_close(jax.grad(_det)(jnp.asarray(a)), jax.grad(jnp.linalg.det)(jnp.asarray(a)), 1e-9)
+    singular = np.diag([1.0, 1.0, 1.0, 1.0, 1.0, 0.0])
+    assert np.all(np.isfinite(np.asarray(jax.grad(_det)(jnp.asarray(singular)))))
+
+
+def _rodrigues(w: np.ndarray) -> np.ndarray:
+    theta = np.linalg.norm(w)
+    if theta < 1e-12:
+        return np.eye(3)
+    k = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]]) / theta
+    return np.eye(3) + np.sin(theta) * k + (1 - np.cos(theta)) * k @ k
+
+
+def test_rotation_error_rotates_onto_the_goal_up_to_pi():
+    """exp(rotation_error(G, R)) R = G (NumPy Rodrigues), for random, tiny and near-pi errors."""
+    rng = np.random.default_rng(4)
+    for angle in [0.0, 1e-4, 0.7, 2.0, 3.1, np.pi - 1e-4, np.pi]:
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        rot = _rodrigues(rng.normal(size=3))
+        goal = _rodrigues(angle * axis) @ rot
+        err = np.asarray(rotation_error(jnp.asarray(goal), jnp.asarray(rot)))
+        assert np.linalg.norm(err) == pytest.approx(angle, abs=1e-6)
+        assert_close(_rodrigues(err) @ rot, goal, 1e-6)
+        rot_j = jnp.asarray(rot)
+        grad = jax.grad(lambda g, r=rot_j: jnp.sum(rotation_error(g, r)))(jnp.asarray(goal))
+        assert np.all(np.isfinite(np.asarray(grad)))
 
 
 def test_joint_command_matches_numpy_transcription():

@@ -45,10 +45,18 @@ MIN_DISTANCE = 1e-3  # m; 1/|d| is evaluated at no less than this
 Vec = tuple[Array, Array, Array]
 
 
+def sum_last(a: Float[Array, "... m"]) -> Float[Array, " ..."]:
+    """Sum over a short last axis as explicit adds: elementwise, so XLA fuses it into its
+    neighbours, where a ``reduce`` is a kernel of its own (and on CPU costs an allocation per
+    call for its reducer's scalars)."""
+    if a.shape[-1] > 8:
+        return jnp.sum(a, axis=-1)
+    return sum((a[..., i] for i in range(1, a.shape[-1])), a[..., 0])
+
+
 def safe_norm(v: Float[Array, "... 3"]) -> Float[Array, " ..."]:
     """Euclidean norm over the last axis, 0 at 0, with a finite gradient there."""
-    sq = jnp.sum(v * v, axis=-1)
-    return _sqrt0(sq)
+    return _sqrt0(sum_last(v * v))
 
 
 def _sqrt0(sq: Array) -> Array:
@@ -311,7 +319,7 @@ def cp_forces_rigid(
     per_cp = sums[: 3 * k].reshape(3, k, num_obstacles, 10)
     s_n = per_cp[0, :, :, 0:3]  # sum w_cf n
     r1, r0 = per_cp[1, :, :, 3:6], per_cp[1, :, :, 6]  # sum w_r x_o, sum w_r
-    count = jnp.sum(per_cp[2, :, :, 6], axis=1)
+    count = sum_last(per_cp[2, :, :, 6])
     v_obs = sums[-1, :, 7:10] / jnp.maximum(sums[-1, :, 6], 1.0)[:, None]
     rel = v_obs[None] - xd[:, None]  # (k, j, 3)
     speed = safe_norm(rel)
@@ -322,16 +330,21 @@ def cp_forces_rigid(
     def perp(v: Array, u: Array) -> Array:  # _perp on (..., 3) arrays
         return jnp.stack(_perp(_split(v), _split(u)), axis=-1)
 
+    def over_obstacles(a: Array) -> Array:  # (k, j, 3) -> (k, 3), as explicit adds
+        return sum_last(jnp.moveaxis(a, 1, -1))
+
     scale = 1.0 / jnp.maximum(count, 1.0)[:, None]
-    cf = jnp.sum(fade * perp(jnp.cross(s_n, field), dd_hat), axis=1) * scale
-    rep = jnp.sum(fade * perp(-toward, dd_hat), axis=1) * scale
-    fb = -jnp.sum(toward, axis=1) * scale
+    cf = over_obstacles(fade * perp(jnp.cross(s_n, field), dd_hat)) * scale
+    rep = over_obstacles(fade * perp(-toward, dd_hat)) * scale
+    fb = -over_obstacles(toward) * scale
     masked = jnp.where(cloud.valid, dist[0], jnp.inf)
     return CPForces(
         cf=cf,
         repulsive=rep,
         fallback=fb,
         active=count,
+        # min and argmin separately: a gather masked[argmin] makes XLA recompute the distances
+        # inside the per-pair kernel (measured 0.077 -> 0.135 ms per command)
         closest_distance=jnp.min(masked),
         closest_index=jnp.argmin(masked),
     )

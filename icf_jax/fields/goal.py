@@ -33,7 +33,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from .circular import safe_norm, safe_unit
+from .circular import safe_norm, safe_unit, sum_last
 
 
 def vlc_force(
@@ -76,9 +76,9 @@ def priority_weight(
     in_range = d_min <= rho
     dm = jnp.where(in_range, d_min, rho)
     w1 = 1.0 - jnp.exp(-jnp.sqrt(jnp.maximum(dm, 0.0)) / rho)
-    cos = jnp.sum(safe_unit(x_goal - x) * safe_unit(x_closest - x))
+    cos = sum_last(safe_unit(x_goal - x) * safe_unit(x_closest - x))
     w2 = jnp.minimum(1.0, (1.0 - cos) ** 2)
-    closing = jnp.sum((xd - v_closest) * safe_unit(x_closest - x))
+    closing = sum_last((xd - v_closest) * safe_unit(x_closest - x))
     t_contact = dm / jnp.maximum(closing, 1e-6)
     w3 = 1.0 - jnp.exp(-t_contact / tau)
     goal_first = safe_norm(x_goal - x) < d_min
@@ -95,5 +95,5 @@ def k_vlc(
 ) -> Float[Array, ""]:
     """The paper's scaling of the attractive force (module docstring)."""
     slow_far = (safe_norm(xd) <= v_min) & (goal_distance > xi)
-    braking = jnp.sum(xd * f_vlc) < 0.0
+    braking = sum_last(xd * f_vlc) < 0.0
     return jnp.where(slow_far, jnp.where(braking, 0.0, 1.0), w)

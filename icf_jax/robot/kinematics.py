@@ -11,7 +11,9 @@ float32 precision (``Precision.HIGHEST``): the TF32 default of GPUs costs about 
 
 from __future__ import annotations
 
-from functools import partial
+import operator
+from collections.abc import Iterable
+from functools import partial, reduce
 
 import jax
 import jax.numpy as jnp
@@ -56,52 +58,113 @@ def check_q(model: RobotModel, q: ArrayLike) -> Array:
     return q.astype(model.dtype)
 
 
-def _axis_angle(axis: Array, angle: Array) -> Array:
-    """Rotation matrix of ``angle`` about the unit ``axis`` (Rodrigues)."""
-    x, y, z = axis
-    zero = jnp.zeros_like(x)
-    k = jnp.array([[zero, -z, y], [z, zero, -x], [-y, x, zero]])
-    return jnp.eye(3, dtype=axis.dtype) + jnp.sin(angle) * k + (1.0 - jnp.cos(angle)) * _mm(k, k)
+def _homogeneous(xp, rot: Array, pos: Array, last: float) -> Array:
+    """(..., 4, 4) from (..., 3, 3) and (..., 3), with the bottom row (0, 0, 0, ``last``)."""
+    top = xp.concatenate([rot, pos[..., None]], axis=-1)
+    bottom = xp.broadcast_to(xp.asarray([0.0, 0.0, 0.0, last], top.dtype), (*top.shape[:-2], 1, 4))
+    return xp.concatenate([top, bottom], axis=-2)
 
 
-def forward_kinematics(model: RobotModel, q: Float[ArrayLike, " num_joints"]) -> Kinematics:
-    """World poses of all bodies, joint axes/anchors, end effector, control points and spheres."""
-    q = check_q(model, q)
-    angle = q - model.joint_ref
+def _joints_of(model: RobotModel) -> list[list[int]]:
     joints_of: list[list[int]] = [[] for _ in range(model.num_bodies)]
     for j, b in enumerate(model.joint_body):
         joints_of[b].append(j)
+    return joints_of
 
-    pos: list[Array] = [jnp.zeros(3, dtype=model.dtype)]
-    rot: list[Array] = [jnp.eye(3, dtype=model.dtype)]
-    anchors: list[Array] = [pos[0]] * model.num_joints
-    axes: list[Array] = [pos[0]] * model.num_joints
-    for b in range(1, model.num_bodies):
+
+def _joint_terms(model: RobotModel) -> tuple[Array, Array]:
+    """Per joint the matrices (A0, A1, A2) of its 4x4 transform A0 + u A1 + v A2 (u = cos and
+    v = sin of the angle for a hinge, u = the displacement and v = 0 for a slide), and the fixed
+    4x4 transform of every body (``body_pos``, ``body_rot``).
+
+    A hinge about the unit axis a through jp rotates by R = (I + K^2) - cos K^2 + sin K
+    (Rodrigues, K = [a]x) and shifts the origin by jp - R jp; a slide shifts it by u a. The fixed
+    transform of a body is folded into its first joint. Computed in NumPy, so both are constants
+    of the compiled program, unless the model is traced."""
+    leaves = (model.joint_axis, model.joint_pos, model.body_rot, model.body_pos)
+    xp = jnp if any(isinstance(leaf, jax.core.Tracer) for leaf in leaves) else np
+    a, jp = xp.asarray(model.joint_axis), xp.asarray(model.joint_pos)
+    x, y, z = a[:, 0], a[:, 1], a[:, 2]
+    zero = xp.zeros_like(x)
+    k = xp.stack([zero, -z, y, z, zero, -x, -y, x, zero], axis=-1).reshape(-1, 3, 3)
+    k2 = k @ k
+    eye = xp.broadcast_to(xp.eye(3, dtype=a.dtype), k.shape)
+    hinge = np.asarray(model.joint_is_hinge, dtype=bool)[:, None]
+    k2jp, kjp = (k2 @ jp[..., None])[..., 0], (k @ jp[..., None])[..., 0]
+    h3 = hinge[..., None]
+    a0 = _homogeneous(xp, xp.where(h3, eye + k2, eye), xp.where(hinge, -k2jp, 0.0), 1.0)
+    a1 = _homogeneous(xp, xp.where(h3, -k2, 0.0), xp.where(hinge, k2jp, a), 0.0)
+    a2 = _homogeneous(xp, xp.where(h3, k, 0.0), xp.where(hinge, -kjp, 0.0), 0.0)
+    fixed = _homogeneous(xp, xp.asarray(model.body_rot), xp.asarray(model.body_pos), 1.0)
+    joints_of = _joints_of(model)
+    first = np.array([joints_of[b][0] == j for j, b in enumerate(model.joint_body)])
+    body = np.asarray(model.joint_body, dtype=np.int32)
+    carrier = xp.where(first[:, None, None], fixed[body], xp.eye(4, dtype=a.dtype))
+    return carrier[:, None] @ xp.stack([a0, a1, a2], axis=1), fixed
+
+
+def total(terms: Iterable[Array]) -> Array:
+    """Sum of arrays as explicit elementwise adds (fused by XLA, unlike a reduction kernel)."""
+    return reduce(operator.add, terms)
+
+
+def _compose(a: Float[Array, "4 4"], b: Float[Array, "4 4"]) -> Float[Array, "4 4"]:
+    """a @ b as four broadcast products: one fused elementwise kernel, where a 4x4 ``dot``
+    costs its own kernel (plus one per operand slice) on CPU."""
+    return total(a[:, i : i + 1] * b[i : i + 1, :] for i in range(4))
+
+
+def forward_kinematics(model: RobotModel, q: Float[ArrayLike, " num_joints"]) -> Kinematics:
+    """World poses of all bodies, joint axes/anchors, end effector, control points and spheres.
+
+    Every joint transform is A0 + u A1 + v A2 in the cos/sin of its angle (:func:`_joint_terms`),
+    composed down the tree one fused 4x4 product per joint or fixed body."""
+    q = check_q(model, q)
+    angle = q - model.joint_ref
+    hinge = np.asarray(model.joint_is_hinge, dtype=bool)
+    u = jnp.where(hinge, jnp.cos(angle), angle)
+    v = jnp.where(hinge, jnp.sin(angle), 0.0)
+    terms, fixed = (jnp.asarray(t, model.dtype) for t in _joint_terms(model))
+    local = terms[:, 0] + u[:, None, None] * terms[:, 1] + v[:, None, None] * terms[:, 2]
+
+    frames: list[Array] = [jnp.eye(4, dtype=model.dtype)]  # world
+    after_joint: list[Array] = [frames[0]] * model.num_joints
+    for b, joints in enumerate(_joints_of(model)[1:], start=1):
+        steps = [local[j] for j in joints] or [fixed[b]]  # a first joint carries fixed[b]
         parent = model.body_parent[b]
-        p = pos[parent] + _mm(rot[parent], model.body_pos[b])
-        r = _mm(rot[parent], model.body_rot[b])
-        for j in joints_of[b]:
-            anchors[j] = p + _mm(r, model.joint_pos[j])
-            axes[j] = _mm(r, model.joint_axis[j])
-            if model.joint_is_hinge[j]:
-                r = _mm(r, _axis_angle(model.joint_axis[j], angle[j]))
-                p = anchors[j] - _mm(r, model.joint_pos[j])
-            else:
-                p = p + axes[j] * angle[j]
-        pos.append(p)
-        rot.append(r)
+        t = steps[0] if parent == 0 else _compose(frames[parent], steps[0])
+        for i, j in enumerate(joints):
+            if i:
+                t = _compose(t, steps[i])
+            after_joint[j] = t
+        frames.append(t)
+    frames_all = jnp.stack(frames)
+    body_rot, body_pos = frames_all[:, :3, :3], frames_all[:, :3, 3]
 
-    body_pos = jnp.stack(pos)
-    body_rot = jnp.stack(rot)
+    # Axis and anchor of each joint from the frame just after it: a hinge leaves both unchanged,
+    # a slide moved the anchor by its displacement along the axis (MuJoCo takes it before).
+    after = jnp.stack(after_joint)
+    axes = total(after[:, :3, i] * model.joint_axis[:, i : i + 1] for i in range(3))
+    anchors = after[:, :3, 3] + total(
+        after[:, :3, i] * model.joint_pos[:, i : i + 1] for i in range(3)
+    )
+    anchors = anchors - jnp.where(hinge[:, None], 0.0, axes * angle[:, None])
+
+    bodies = np.asarray((model.ee_body, *model.cp_body, *model.sphere_body), dtype=np.int32)
+    local_pts = jnp.concatenate([model.ee_pos[None], model.cp_pos, model.sphere_center])
+    rot = body_rot[bodies]
+    attached = body_pos[bodies] + total(rot[:, :, i] * local_pts[:, i : i + 1] for i in range(3))
+    num_cps = model.num_cps
+    ee_rot = body_rot[model.ee_body]
     return Kinematics(
         body_pos=body_pos,
         body_rot=body_rot,
-        joint_anchor=jnp.stack(anchors),
-        joint_axis=jnp.stack(axes),
-        ee_pos=_attach(body_pos, body_rot, (model.ee_body,), model.ee_pos[None])[0],
-        ee_rot=_mm(body_rot[model.ee_body], model.ee_rot),
-        cp_pos=_attach(body_pos, body_rot, model.cp_body, model.cp_pos),
-        sphere_pos=_attach(body_pos, body_rot, model.sphere_body, model.sphere_center),
+        joint_anchor=anchors,
+        joint_axis=axes,
+        ee_pos=attached[0],
+        ee_rot=total(ee_rot[:, i : i + 1] * model.ee_rot[i : i + 1, :] for i in range(3)),
+        cp_pos=attached[1 : 1 + num_cps],
+        sphere_pos=attached[1 + num_cps :],
     )
 
 
@@ -110,14 +173,6 @@ def end_effector_position(model: RobotModel, q: Float[ArrayLike, " num_joints"])
     """World end-effector position [m], jitted: for host-side loops that need it every cycle
     (eager ``forward_kinematics`` dispatches ~400 small ops, ~50 ms on 2 cores)."""
     return forward_kinematics(model, q).ee_pos
-
-
-def _attach(
-    body_pos: Array, body_rot: Array, bodies: tuple[int, ...], local: Float[Array, "m 3"]
-) -> Float[Array, "m 3"]:
-    """World positions of points given in the frames of ``bodies``."""
-    idx = np.asarray(bodies, dtype=np.int32)
-    return body_pos[idx] + jnp.einsum("mij,mj->mi", body_rot[idx], local, precision=_HIGHEST)
 
 
 def point_jacobians(
