@@ -5,11 +5,15 @@ threads costs more than it gains (measured on a 2-core VM): the thread hand-off 
 15-20 us; multi-threaded Eigen products and concurrently scheduled kernels up to ~100 us of
 waiting per call; XLA splitting one kernel's loop over its intra-op worker threads 0.03-0.05 ms
 per command (0.075 ms with one worker against 0.10-0.13 ms with two, 1000 cloud points).
-:func:`configure_low_latency` turns all three off:
+:func:`configure_low_latency` turns all three off and widens the vectors:
 
 - ``jax_cpu_enable_async_dispatch = False`` (the call runs on the calling thread);
 - the XLA flags ``--xla_cpu_multi_thread_eigen=false
   --xla_cpu_enable_concurrency_optimized_scheduler=false``;
+- ``--xla_cpu_prefer_vector_width=512``: LLVM otherwise keeps XLA's kernels to 256-bit vectors
+  on AVX-512 CPUs; the per-pair kernels of a command then take 16% less (0.107 -> 0.090 ms per
+  command in an interleaved A/B on a 2-core Xeon, 1000 points); a CPU without AVX-512 ignores
+  it;
 - one intra-op worker: XLA sizes that pool by the CPU affinity of the thread that starts the CPU
   backend, so the backend is started while this thread is pinned to one core, and the affinity
   is restored at once. Computations then run on the calling thread, on whichever core the OS
@@ -31,6 +35,7 @@ from jax._src import xla_bridge
 LOW_LATENCY_XLA_FLAGS = (
     "--xla_cpu_multi_thread_eigen=false",
     "--xla_cpu_enable_concurrency_optimized_scheduler=false",
+    "--xla_cpu_prefer_vector_width=512",
 )
 _state = {"configured": False}
 

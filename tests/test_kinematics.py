@@ -175,6 +175,18 @@ def test_vmap_equals_loop():
             assert_close(b[i], s, 1e-12)
 
 
+def test_model_as_constant_or_argument_gives_the_same_kinematics():
+    """The joint transforms are NumPy constants for a closed-over model, JAX arrays for a traced
+    one (the MuJoCo comparison above runs the traced path)."""
+    model = ij.panda(dtype=jnp.float64)
+    constant = jax.jit(lambda q: _all_outputs(model, q))
+    traced = jax.jit(_all_outputs)
+    for q in random_configs(model, 4, seed=7):
+        pairs = zip(jax.tree.leaves(constant(q)), jax.tree.leaves(traced(model, q)), strict=True)
+        for c, t in pairs:
+            assert_close(c, t, 1e-12)
+
+
 def test_second_configuration_does_not_recompile():
     model = ij.panda()
     traces = []

@@ -338,13 +338,16 @@ def cp_forces_rigid(
     rep = over_obstacles(fade * perp(-toward, dd_hat)) * scale
     fb = -over_obstacles(toward) * scale
     masked = jnp.where(cloud.valid, dist[0], jnp.inf)
+    closest = jnp.min(masked)
+    # the first index at the minimum, as a second plain min: two vectorised reductions instead
+    # of argmin's scalar (value, index) loop; a gather masked[argmin] would also make XLA
+    # recompute the distances inside the per-pair kernel (measured 0.077 -> 0.135 ms)
+    index = jnp.arange(num_points, dtype=jnp.int32)
     return CPForces(
         cf=cf,
         repulsive=rep,
         fallback=fb,
         active=count,
-        # min and argmin separately: a gather masked[argmin] makes XLA recompute the distances
-        # inside the per-pair kernel (measured 0.077 -> 0.135 ms per command)
-        closest_distance=jnp.min(masked),
-        closest_index=jnp.argmin(masked),
+        closest_distance=closest,
+        closest_index=jnp.min(jnp.where(masked == closest, index, num_points - 1)),
     )

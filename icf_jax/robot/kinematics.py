@@ -5,8 +5,13 @@ about their anchors, angles measured from ``qpos0``), unrolled over the static b
 results match C MuJoCo to rounding. Jacobians are geometric: for a point ``p`` on body ``b`` and
 a hinge joint ``j`` that moves ``b``, column ``j`` of the linear part is ``a_j x (p - o_j)`` and of
 the angular part ``a_j`` (world axis ``a_j``, anchor ``o_j``); a slide joint gives ``a_j`` and 0.
-Everything is jittable and vmappable; all outputs are in the world frame. Products run at full
-float32 precision (``Precision.HIGHEST``): the TF32 default of GPUs costs about 1e-3 m here.
+Everything is jittable and vmappable; all outputs are in the world frame.
+
+Written for the latency of one control command on CPU, where every XLA kernel (and every
+non-scalar constant and reduction, each an allocation per call) costs about 0.2-0.3 us: the
+joint transforms are constants of the program, composed by elementwise 4x4 multiply-adds; no
+dot kernels. Those are full float32 on every backend (a traced model's matrix products use
+``Precision.HIGHEST``: the TF32 default of GPUs costs about 1e-3 m here).
 """
 
 from __future__ import annotations
@@ -24,7 +29,6 @@ from .._pytree import PyTree
 from .model import RobotModel
 
 _HIGHEST = jax.lax.Precision.HIGHEST
-_mm = partial(jnp.matmul, precision=_HIGHEST)
 
 
 class Kinematics(PyTree):
@@ -87,10 +91,11 @@ def _joint_terms(model: RobotModel) -> tuple[Array, Array]:
     x, y, z = a[:, 0], a[:, 1], a[:, 2]
     zero = xp.zeros_like(x)
     k = xp.stack([zero, -z, y, z, zero, -x, -y, x, zero], axis=-1).reshape(-1, 3, 3)
-    k2 = k @ k
+    mm = partial(jnp.matmul, precision=_HIGHEST) if xp is jnp else np.matmul
+    k2 = mm(k, k)
     eye = xp.broadcast_to(xp.eye(3, dtype=a.dtype), k.shape)
     hinge = np.asarray(model.joint_is_hinge, dtype=bool)[:, None]
-    k2jp, kjp = (k2 @ jp[..., None])[..., 0], (k @ jp[..., None])[..., 0]
+    k2jp, kjp = mm(k2, jp[..., None])[..., 0], mm(k, jp[..., None])[..., 0]
     h3 = hinge[..., None]
     a0 = _homogeneous(xp, xp.where(h3, eye + k2, eye), xp.where(hinge, -k2jp, 0.0), 1.0)
     a1 = _homogeneous(xp, xp.where(h3, -k2, 0.0), xp.where(hinge, k2jp, a), 0.0)
@@ -100,7 +105,7 @@ def _joint_terms(model: RobotModel) -> tuple[Array, Array]:
     first = np.array([joints_of[b][0] == j for j, b in enumerate(model.joint_body)])
     body = np.asarray(model.joint_body, dtype=np.int32)
     carrier = xp.where(first[:, None, None], fixed[body], xp.eye(4, dtype=a.dtype))
-    return carrier[:, None] @ xp.stack([a0, a1, a2], axis=1), fixed
+    return mm(carrier[:, None], xp.stack([a0, a1, a2], axis=1)), fixed
 
 
 def total(terms: Iterable[Array]) -> Array:
@@ -150,21 +155,25 @@ def forward_kinematics(model: RobotModel, q: Float[ArrayLike, " num_joints"]) ->
     )
     anchors = anchors - jnp.where(hinge[:, None], 0.0, axes * angle[:, None])
 
-    bodies = np.asarray((model.ee_body, *model.cp_body, *model.sphere_body), dtype=np.int32)
-    local_pts = jnp.concatenate([model.ee_pos[None], model.cp_pos, model.sphere_center])
-    rot = body_rot[bodies]
-    attached = body_pos[bodies] + total(rot[:, :, i] * local_pts[:, i : i + 1] for i in range(3))
-    num_cps = model.num_cps
+    def attach(bodies: tuple[int, ...], local: Array) -> Array:  # body-frame points to world
+        idx = np.asarray(bodies, dtype=np.int32)
+        rot = body_rot[idx]
+        return body_pos[idx] + total(rot[:, :, i] * local[:, i : i + 1] for i in range(3))
+
+    # the control points apart from the spheres: a command needs 5 points, not 64
+    points = attach(
+        (model.ee_body, *model.cp_body), jnp.concatenate([model.ee_pos[None], model.cp_pos])
+    )
     ee_rot = body_rot[model.ee_body]
     return Kinematics(
         body_pos=body_pos,
         body_rot=body_rot,
         joint_anchor=anchors,
         joint_axis=axes,
-        ee_pos=attached[0],
+        ee_pos=points[0],
         ee_rot=total(ee_rot[:, i : i + 1] * model.ee_rot[i : i + 1, :] for i in range(3)),
-        cp_pos=attached[1 : 1 + num_cps],
-        sphere_pos=attached[1 + num_cps :],
+        cp_pos=points[1:],
+        sphere_pos=attach(model.sphere_body, model.sphere_center),
     )
 
 
