@@ -17,10 +17,14 @@ leave its range in the next step.
 
 from __future__ import annotations
 
+import operator
+from functools import reduce
+
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from ._sums import total
 from .robot.kinematics import forward_kinematics, jacobians
 from .robot.model import RobotModel
 
@@ -32,10 +36,8 @@ def _det(a: Float[Array, "m m"]) -> Float[Array, ""]:
     explicit products: ``jnp.linalg.det`` adds five reduction kernels to every command."""
     lu, pivots, _ = jax.lax.linalg.lu(a)
     size = a.shape[0]
-    swaps = sum((pivots[i] != i).astype(jnp.int32) for i in range(size))
-    product = lu[0, 0]
-    for i in range(1, size):
-        product = product * lu[i, i]
+    swaps = total((pivots[i] != i).astype(jnp.int32) for i in range(size))
+    product = reduce(operator.mul, (lu[i, i] for i in range(size)))
     return jnp.where(swaps % 2 == 1, -product, product)
 
 
@@ -86,9 +88,8 @@ def limit_command(
 ) -> Float[Array, " n"]:
     """Scale ``qd`` into the velocity limits, then stop joints that would leave their range."""
     ratio = dq_max / jnp.maximum(jnp.abs(qd), 1e-12)
-    scale = jnp.ones((), qd.dtype)
-    for i in range(qd.shape[0]):  # explicit minimum: no reduction kernel
-        scale = jnp.minimum(scale, ratio[i])
+    # explicit minimum over the joints: no reduction kernel
+    scale = reduce(jnp.minimum, (ratio[i] for i in range(qd.shape[0])), jnp.ones((), qd.dtype))
     qd = qd * scale
     q_next = q + qd * dt
     lo = jnp.where(jnp.isfinite(q_lower), q_lower, q_next)

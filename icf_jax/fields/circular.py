@@ -37,21 +37,13 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from .._pytree import PyTree
+from .._sums import sum_last
 from ..world.cloud import PointCloud
 
 EPS = 1e-9
 MIN_DISTANCE = 1e-3  # m; 1/|d| is evaluated at no less than this
 
 Vec = tuple[Array, Array, Array]
-
-
-def sum_last(a: Float[Array, "... m"]) -> Float[Array, " ..."]:
-    """Sum over a short last axis as explicit adds: elementwise, so XLA fuses it into its
-    neighbours, where a ``reduce`` is a kernel of its own (and on CPU costs an allocation per
-    call for its reducer's scalars)."""
-    if a.shape[-1] > 8:
-        return jnp.sum(a, axis=-1)
-    return sum((a[..., i] for i in range(1, a.shape[-1])), a[..., 0])
 
 
 def safe_norm(v: Float[Array, "... 3"]) -> Float[Array, " ..."]:

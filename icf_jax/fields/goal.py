@@ -33,7 +33,8 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from .circular import safe_norm, safe_unit, sum_last
+from .._sums import sum_last
+from .circular import safe_norm, safe_unit
 
 
 def vlc_force(

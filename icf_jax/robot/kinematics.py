@@ -16,9 +16,7 @@ dot kernels. Those are full float32 on every backend (a traced model's matrix pr
 
 from __future__ import annotations
 
-import operator
-from collections.abc import Iterable
-from functools import partial, reduce
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -26,6 +24,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
 from .._pytree import PyTree
+from .._sums import total
 from .model import RobotModel
 
 _HIGHEST = jax.lax.Precision.HIGHEST
@@ -106,11 +105,6 @@ def _joint_terms(model: RobotModel) -> tuple[Array, Array]:
     body = np.asarray(model.joint_body, dtype=np.int32)
     carrier = xp.where(first[:, None, None], fixed[body], xp.eye(4, dtype=a.dtype))
     return mm(carrier[:, None], xp.stack([a0, a1, a2], axis=1)), fixed
-
-
-def total(terms: Iterable[Array]) -> Array:
-    """Sum of arrays as explicit elementwise adds (fused by XLA, unlike a reduction kernel)."""
-    return reduce(operator.add, terms)
 
 
 def _compose(a: Float[Array, "4 4"], b: Float[Array, "4 4"]) -> Float[Array, "4 4"]:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from .kinematics import total
+from .._sums import sum_last, total
 
 
 def rotation_error(rot_goal: Float[Array, "3 3"], rot: Float[Array, "3 3"]) -> Float[Array, " 3"]:
@@ -14,7 +14,7 @@ def rotation_error(rot_goal: Float[Array, "3 3"], rot: Float[Array, "3 3"]) -> F
     # Elementwise throughout (no dot, reduce or argmax kernels): this runs in every command.
     r = total(rot_goal[:, i : i + 1] * rot[None, :, i] for i in range(3))
     v = 0.5 * jnp.stack([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
-    s = jnp.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2] + 1e-30)  # sin(theta)
+    s = jnp.sqrt(sum_last(v * v) + 1e-30)  # sin(theta)
     c = jnp.clip(0.5 * (r[0, 0] + r[1, 1] + r[2, 2] - 1.0), -1.0, 1.0)  # cos(theta)
     theta = jnp.arctan2(s, c)
     general = v * (theta / s)
@@ -28,5 +28,5 @@ def rotation_error(rot_goal: Float[Array, "3 3"], rot: Float[Array, "3 3"]) -> F
     column = jnp.where(first, b[:, 0], jnp.where(second, b[:, 1], b[:, 2]))
     diagonal = jnp.where(first, b[0, 0], jnp.where(second, b[1, 1], b[2, 2]))
     axis = column / jnp.sqrt(jnp.maximum(diagonal, 1e-30))
-    axis = axis * jnp.where(axis[0] * v[0] + axis[1] * v[1] + axis[2] * v[2] < 0, -1.0, 1.0)
+    axis = axis * jnp.where(sum_last(axis * v) < 0, -1.0, 1.0)
     return jnp.where((c < -0.999) & (s < 0.05), theta * axis, general)
