@@ -162,10 +162,14 @@ def test_realtime_loop_never_waits_for_the_planner(static1):
     sc, world = static1
     params = make_planner("cf", world, sc).params  # type: ignore[attr-defined]
     planner = _SlowPlanner("slow", params)
+    start = time.perf_counter()
     res = simulate(_short(sc, 1.0), planner=planner, world=world, mode="realtime")
+    wall = time.perf_counter() - start
     assert res.mode == "realtime"
     assert res.steps == 100  # the control loop ran all its periods...
-    assert planner.updates <= 5  # ...while the planner delivered only a few decisions
+    # ...while the planner delivered only the few decisions its 0.3 s each allow in that wall
+    # time (about 4 in 1.2 s; more only when a starved VM stretches the loop's wall time)
+    assert planner.updates <= min(10, wall / 0.3 + 1)
     assert isinstance(res.deadline_misses, int) and 0 <= res.deadline_misses <= res.steps
     assert res.summary()["deadline_misses"] == res.deadline_misses
     # the same reactive method in lockstep reaches the same state after 1 s (no decision
