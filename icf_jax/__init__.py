@@ -24,8 +24,6 @@ from .robot.model import panda_path as panda_path
 from .robot.model import panda_source as panda_source
 from .robot.so3 import rotation_error as rotation_error
 from .runtime import configure_low_latency as configure_low_latency
-from .sim.judge import Clearance as Clearance
-from .sim.judge import Judge as Judge
 from .world.cloud import CloudTemplate as CloudTemplate
 from .world.cloud import PointCloud as PointCloud
 from .world.cloud import cloud_at as cloud_at
@@ -37,6 +35,8 @@ from .world.generator import random_scenario as random_scenario
 from .world.mbm import MBMError as MBMError
 from .world.mbm import load_mbm_problem as load_mbm_problem
 from .world.mbm import mbm_problem_files as mbm_problem_files
+from .world.mujoco_scene import Clearance as Clearance
+from .world.mujoco_scene import Judge as Judge
 from .world.primitives import Motion as Motion
 from .world.primitives import Obstacle as Obstacle
 from .world.primitives import ObstacleError as ObstacleError

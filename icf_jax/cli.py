@@ -139,8 +139,9 @@ def _run(args: argparse.Namespace) -> int:
 
     from .planners.registry import GLOBAL_METHODS, METHODS, make_planner
     from .sim.open_loop import simulate_global
-    from .sim.simulate import MODES, build_world, simulate
+    from .sim.simulate import MODES, simulate
     from .world.scenarios import load_scenario
+    from .world.scene import build_world
 
     if args.method not in METHODS and args.method not in GLOBAL_METHODS:
         known = sorted(METHODS) + sorted(GLOBAL_METHODS)

@@ -20,10 +20,12 @@ import numpy as np
 
 import icf_jax as ij
 from icf_jax.agents.batch import predict_batch, snapshot_world, stack_agents
-from icf_jax.agents.rollout import World, initial_state, make_params
+from icf_jax.agents.rollout import initial_state
 from icf_jax.bench.report import device_description, today, update_section
+from icf_jax.control import make_params
 from icf_jax.world.cloud import CloudTemplate, cloud_template
 from icf_jax.world.primitives import Motion, Obstacle
+from icf_jax.world.scene import World
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
 OBSTACLES = [

@@ -24,8 +24,8 @@ import mujoco
 import numpy as np
 
 import icf_jax as ij
-from icf_jax.agents.rollout import DEFAULTS, control_command, make_params
 from icf_jax.bench.report import device_description, today, update_section
+from icf_jax.control import DEFAULTS, control_command, make_params
 from icf_jax.runtime import configure_low_latency
 from icf_jax.world.cloud import PointCloud, cloud_at, cloud_template
 from icf_jax.world.primitives import Obstacle

@@ -21,8 +21,8 @@ from icf_jax.bench.report import device_description, today, update_section
 from icf_jax.global_planning.extraction import extract_field_vectors
 from icf_jax.global_planning.ompl_plan import PLANNERS, PlanRequest, plan
 from icf_jax.global_planning.validity import SphereValidity
-from icf_jax.sim.simulate import build_world
 from icf_jax.world.cloud import cloud_at
+from icf_jax.world.scene import build_world
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
 SCENES = ("static1", "static2", "complex")

@@ -32,8 +32,9 @@ DOCS = Path(__file__).resolve().parents[1] / "docs" / "methods.md"
 def run_one(method: str, scenario_name: str, seed: int, budget: float) -> dict:
     from icf_jax.planners.registry import GLOBAL_METHODS, make_planner
     from icf_jax.sim.open_loop import simulate_global
-    from icf_jax.sim.simulate import build_world, simulate
+    from icf_jax.sim.simulate import simulate
     from icf_jax.world.scenarios import load_scenario
+    from icf_jax.world.scene import build_world
 
     scenario = load_scenario(scenario_name)
     t0 = time.perf_counter()

@@ -10,8 +10,9 @@ from conftest import assert_close
 import icf_jax as ij
 from icf_jax.agents.batch import predict, predict_batch, snapshot_world, stack_agents
 from icf_jax.agents.cost import default_cost_weights, trajectory_cost
-from icf_jax.agents.rollout import initial_state, make_params
-from icf_jax.sim.simulate import build_world
+from icf_jax.agents.rollout import initial_state
+from icf_jax.control import make_params
+from icf_jax.world.scene import build_world
 
 STEPS = 60
 

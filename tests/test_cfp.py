@@ -13,13 +13,14 @@ from conftest import assert_close
 
 import icf_jax as ij
 from icf_jax.agents.pool import Agent, AgentPool, Evaluation, PoolConfig
-from icf_jax.agents.rollout import initial_state, make_params
-from icf_jax.control import damped_pinv, nullspace_manipulability
+from icf_jax.agents.rollout import initial_state
+from icf_jax.control import damped_pinv, make_params, nullspace_manipulability
 from icf_jax.planners.cfp import CFPPlanner
 from icf_jax.planners.planner import Decision, FixedPlanner
 from icf_jax.planners.registry import make_planner
 from icf_jax.robot.kinematics import forward_kinematics, jacobians
-from icf_jax.sim.simulate import build_world, simulate
+from icf_jax.sim.simulate import simulate
+from icf_jax.world.scene import build_world
 
 SMALL = PoolConfig(capacity=8, horizon=16, agent_dt=0.05, period=0.1)
 

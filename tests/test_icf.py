@@ -12,7 +12,8 @@ from icf_jax.agents.rollout import initial_state
 from icf_jax.planners.icf import ICFPlanner
 from icf_jax.planners.registry import make_planner
 from icf_jax.sim.open_loop import simulate_global, time_path
-from icf_jax.sim.simulate import build_world, simulate
+from icf_jax.sim.simulate import simulate
+from icf_jax.world.scene import build_world
 
 
 @pytest.fixture(scope="module")

@@ -12,12 +12,19 @@ import pytest
 from conftest import assert_close, run_icf
 
 import icf_jax as ij
-from icf_jax.agents.rollout import control_command, make_params
-from icf_jax.control import _det, damped_pinv, joint_command, limit_command
+from icf_jax.control import (
+    _det,
+    control_command,
+    damped_pinv,
+    joint_command,
+    limit_command,
+    make_params,
+)
 from icf_jax.planners.reactive import Controller
 from icf_jax.robot.so3 import rotation_error
-from icf_jax.sim.simulate import build_world, simulate
+from icf_jax.sim.simulate import simulate
 from icf_jax.world.cloud import cloud_at
+from icf_jax.world.scene import build_world
 
 
 def test_damped_pinv_is_pinv_away_from_singularities_and_finite_at_them():
@@ -170,7 +177,7 @@ def test_controller_rejects_bad_input_and_never_returns_nan():
         ctrl.command(np.zeros(6), np.zeros(7), cloud)
     with pytest.raises(ValueError, match="NaN"):
         ctrl.command(sc.q_start, np.full(7, np.nan), cloud)
-    with pytest.raises(ValueError, match="unknown reactive method 'foo'"):
+    with pytest.raises(ValueError, match="unknown control law 'foo'"):
         make_params(world.model, 1, "foo")
     with pytest.raises(ValueError, match="parameter k_cf = -1.0"):
         make_params(world.model, 1, "cf", k_cf=-1.0)

@@ -11,10 +11,12 @@ import pytest
 from icf_jax.agents.batch import predict
 from icf_jax.agents.cost import default_cost_weights, trajectory_cost
 from icf_jax.agents.refine import smooth_cost
-from icf_jax.agents.rollout import World, initial_state, make_params
+from icf_jax.agents.rollout import initial_state
+from icf_jax.control import make_params
 from icf_jax.world.cloud import cloud_template
 from icf_jax.world.primitives import stack_obstacles
 from icf_jax.world.scenarios import load_scenario
+from icf_jax.world.scene import World
 
 
 @pytest.fixture(scope="module")
@@ -78,7 +80,7 @@ def test_rollout_cost_gradient_matches_finite_differences(small):
 def test_refiner_adds_an_agent_that_the_pool_finds_cheaper():
     from icf_jax.agents.pool import Agent, AgentPool, PoolConfig
     from icf_jax.planners.planner import Refiner
-    from icf_jax.sim.simulate import build_world
+    from icf_jax.world.scene import build_world
 
     sc = load_scenario("static1")
     world = build_world(sc, spacing=0.1)

@@ -7,7 +7,6 @@ import pytest
 from conftest import PANDA_URDF, SHARED, assert_close
 
 from icf_jax.robot.model import mbm_panda
-from icf_jax.sim.judge import Judge
 from icf_jax.world.generator import CLEARANCE, random_scenario
 from icf_jax.world.mbm import (
     MBMError,
@@ -16,6 +15,7 @@ from icf_jax.world.mbm import (
     load_scene,
     mbm_problem_files,
 )
+from icf_jax.world.mujoco_scene import Judge
 from icf_jax.world.scenarios import SCENARIOS, end_effector_pose, load_scenario
 
 MBM = SHARED / "data" / "mbm" / "problems"

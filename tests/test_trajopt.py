@@ -10,7 +10,6 @@ import pytest
 from conftest import assert_close
 
 from icf_jax.global_planning.validity import SphereValidity
-from icf_jax.sim.judge import Judge
 from icf_jax.sim.open_loop import simulate_global
 from icf_jax.trajopt.cost import (
     finite_difference_matrix,
@@ -22,6 +21,7 @@ from icf_jax.trajopt.cost import (
     trajectory_cost,
 )
 from icf_jax.trajopt.plan import densify, plan_trajopt
+from icf_jax.world.mujoco_scene import Judge
 from icf_jax.world.primitives import stack_obstacles
 from icf_jax.world.scenarios import load_scenario
 

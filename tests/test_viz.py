@@ -229,9 +229,9 @@ def test_urdf_meshes_follow_the_model_frames():
     from conftest import SHARED
 
     from icf_jax.robot.model import panda_mjmodel
-    from icf_jax.sim.simulate import build_world
     from icf_jax.viz.scene import SceneLayers, load_urdf_meshes
     from icf_jax.world.scenarios import load_scenario
+    from icf_jax.world.scene import build_world
 
     urdf = load_urdf_meshes(SHARED / "data" / "panda_mbm" / "panda.urdf")
     assert len(urdf.scene.geometry) >= 8  # visual meshes loaded (package:// resolved)
@@ -261,9 +261,10 @@ def test_urdf_meshes_follow_the_model_frames():
 def test_replay_shows_the_recorded_state(tmp_path):
     from icf_jax.global_planning.validity import SphereValidity
     from icf_jax.planners.registry import make_planner
-    from icf_jax.sim.simulate import build_world, simulate
+    from icf_jax.sim.simulate import simulate
     from icf_jax.viz.replay import RunReplay, load_run
     from icf_jax.world.scenarios import load_scenario
+    from icf_jax.world.scene import build_world
 
     sc = load_scenario("dynamic1")
     world = build_world(sc)

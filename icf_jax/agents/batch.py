@@ -14,9 +14,11 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from .._pytree import PyTree
+from ..control import ControlParams
 from ..robot.kinematics import forward_kinematics, jacobians
 from ..world.primitives import MOTIONS, ObstacleSet, obstacle_states, scene_signed_distance
-from .rollout import ControlParams, RobotState, World, step
+from ..world.scene import World
+from .rollout import RobotState, step
 
 
 def snapshot_world(world: World, t: Float[Array, ""]) -> World:

@@ -22,8 +22,8 @@ from jaxtyping import Array, Float
 
 from .._pytree import PyTree
 from ..robot.so3 import rotation_error
+from ..world.scene import World
 from .batch import AgentTrace
-from .rollout import World
 
 
 class CostWeights(PyTree):

@@ -32,10 +32,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..control import ControlParams
 from ..robot.kinematics import end_effector_position
+from ..world.scene import World
 from .batch import AgentTrace, predict_batch, snapshot_world
 from .cost import CostTerms, CostWeights, default_cost_weights, trajectory_cost
-from .rollout import ControlParams, RobotState, World
+from .rollout import RobotState
 
 
 @dataclasses.dataclass(frozen=True)

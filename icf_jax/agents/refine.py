@@ -26,9 +26,11 @@ import optax
 from jaxtyping import Array, Float
 
 from .._pytree import PyTree
+from ..control import ControlParams
+from ..world.scene import World
 from .batch import AgentTrace, predict, snapshot_world
 from .cost import CostTerms, CostWeights, trajectory_cost
-from .rollout import ControlParams, RobotState, World
+from .rollout import RobotState
 
 
 def smooth_cost(

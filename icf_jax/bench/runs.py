@@ -57,7 +57,8 @@ def run_method(
     ``M+refineN``) and return its record."""
     from ..planners.registry import GLOBAL_METHODS, METHODS, make_planner
     from ..sim.open_loop import simulate_global
-    from ..sim.simulate import build_world, simulate
+    from ..sim.simulate import simulate
+    from ..world.scene import build_world
 
     t0 = time.perf_counter()
     if method in GLOBAL_METHODS:

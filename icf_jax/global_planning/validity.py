@@ -60,13 +60,13 @@ class SphereValidity:
     def __init__(
         self, robot: RobotSource, obstacles: Sequence[Obstacle], margin: float = 0.0
     ) -> None:
-        from ..sim.judge import Judge
+        from ..world.mujoco_scene import Judge
 
         judge = Judge(robot, [dataclasses.replace(ob, motion=Motion()) for ob in obstacles])
         self.mj, self.data = judge.mj, judge.data
         sphere = int(mujoco.mjtGeom.mjGEOM_SPHERE)
         self.spheres = np.array(
-            [g for g in judge._robot_geoms if int(self.mj.geom_type[g]) == sphere], dtype=int
+            [g for g in judge.robot_geoms if int(self.mj.geom_type[g]) == sphere], dtype=int
         )
         self.radius = self.mj.geom_size[self.spheres, 0].copy()
         self.margin = float(margin)
@@ -83,7 +83,7 @@ class SphereValidity:
         m.geom_contype[:] = 0
         m.geom_conaffinity[:] = 0
         m.geom_contype[self.spheres] = 1
-        obstacle_geoms = judge._obstacle_geoms
+        obstacle_geoms = judge.obstacle_geoms
         m.geom_conaffinity[obstacle_geoms] = 1
         m.geom_margin[obstacle_geoms] = self.margin
         m.geom_margin[self.spheres] = 0.0

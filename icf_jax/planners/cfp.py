@@ -34,10 +34,12 @@ from ..agents.pool import (
     PoolConfig,
     pool_summary,
 )
-from ..agents.rollout import AGENT_JLA_MARGIN, ControlParams, RobotState, World, make_params
+from ..agents.rollout import RobotState
+from ..control import AGENT_JLA_MARGIN, ControlParams, make_params
 from ..fields.heuristics import HEURISTICS, field_vectors
 from ..robot.kinematics import forward_kinematics
 from ..world.cloud import cloud_at
+from ..world.scene import World
 from .planner import Decision, Refiner, agent_decision
 
 DEFAULT_PARAM_SETS: tuple[tuple[str, dict[str, float]], ...] = (

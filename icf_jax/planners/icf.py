@@ -44,7 +44,8 @@ from ..agents.pool import (
     PoolConfig,
     pool_summary,
 )
-from ..agents.rollout import AGENT_JLA_MARGIN, ControlParams, RobotState, World, make_params
+from ..agents.rollout import RobotState
+from ..control import AGENT_JLA_MARGIN, ControlParams, make_params
 from ..fields.heuristics import HEURISTICS
 from ..global_planning.extraction import Extraction, extract_field_vectors
 from ..global_planning.ompl_plan import PlanRequest, PlanResponse, obstacles_at
@@ -52,6 +53,7 @@ from ..global_planning.worker import PlannerWorker
 from ..robot.kinematics import forward_kinematics
 from ..world.cloud import cloud_at
 from ..world.scenarios import Scenario
+from ..world.scene import World
 from .cfp import EncounterSpawner, heuristic_field_sets
 from .planner import Decision, Refiner, agent_decision
 

@@ -17,7 +17,8 @@ import optax
 
 from ..agents.pool import Agent, AgentPool, Evaluation, switch_fallback
 from ..agents.refine import refine
-from ..agents.rollout import ControlParams, RobotState
+from ..agents.rollout import RobotState
+from ..control import ControlParams
 from ..robot.kinematics import end_effector_position
 
 

@@ -12,10 +12,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..agents.rollout import ControlParams, World, control_command, make_params
+from ..control import ControlParams, control_command, make_params
 from ..fields.heuristics import goal_heuristic
 from ..robot.kinematics import forward_kinematics
 from ..world.cloud import PointCloud, cloud_at
+from ..world.scene import World
 
 REACTIVE_METHODS = {
     "apf": "Khatib's artificial potential field (repulsion from each obstacle's closest point)",

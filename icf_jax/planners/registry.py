@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 from ..agents.pool import PoolConfig
-from ..agents.rollout import World
 from ..global_planning.ompl_plan import PLANNERS
-from ..sim.simulate import build_world
 from ..world.scenarios import Scenario
+from ..world.scene import World, build_world
 from .cfp import CFPPlanner
 from .icf import ICFPlanner
 from .planner import FixedPlanner, Planner

@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..agents.rollout import DEFAULTS
+from ..control import DEFAULTS
 from ..global_planning.ompl_plan import PLANNERS, PlanRequest, plan
 from ..robot.kinematics import forward_kinematics
 from ..robot.so3 import rotation_error

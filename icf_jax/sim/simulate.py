@@ -38,21 +38,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..agents.rollout import (
-    ControlParams,
-    RobotState,
-    World,
-    initial_state,
-    step_with_command,
-)
+from ..agents.rollout import RobotState, initial_state, step_with_command
+from ..control import ControlParams
 from ..planners.planner import Decision, FixedPlanner, Planner
 from ..planners.reactive import reactive_params
 from ..robot.kinematics import end_effector_position
 from ..robot.so3 import rotation_error
-from ..world.cloud import cloud_template, sample_surface
-from ..world.primitives import stack_obstacles
+from ..world.mujoco_scene import Judge
 from ..world.scenarios import Scenario
-from .judge import Judge
+from ..world.scene import World, build_world
 
 GOAL_POSITION_TOLERANCE = 0.01  # m
 GOAL_ROTATION_TOLERANCE = 0.05  # rad
@@ -128,23 +122,6 @@ class RunResult:
             clearance=self.clearance,
         )
         return folder / "result.json"
-
-
-def build_world(scenario: Scenario, spacing: float = 0.03, capacity: int | None = None) -> World:
-    """The jitted core's view of a scenario: model, cloud template, obstacle set, goal."""
-    model = scenario.robot.model()
-    if capacity is None:  # round up to a multiple of 512 so similar scenes share compilations
-        count = sum(len(sample_surface(ob, spacing)[0]) for ob in scenario.obstacles)
-        capacity = max(512, -(-count // 512) * 512)
-    template = cloud_template(scenario.obstacles, spacing, capacity, dtype=model.dtype)
-    obstacles = stack_obstacles(scenario.obstacles, capacity=max(1, len(scenario.obstacles)))
-    return World(
-        model=model,
-        template=template,
-        obstacles=obstacles,
-        goal_pos=jnp.asarray(scenario.goal_pos, model.dtype),
-        goal_rot=jnp.asarray(scenario.goal_rot, model.dtype),
-    )
 
 
 def _step_with_command(params: ControlParams, state: RobotState, world: World):

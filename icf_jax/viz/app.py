@@ -25,8 +25,9 @@ import viser.uplot
 
 from ..agents.pool import PoolConfig
 from ..planners.registry import METHODS, make_planner
-from ..sim.simulate import LockstepRun, build_world, start_lockstep
+from ..sim.simulate import LockstepRun, start_lockstep
 from ..world.scenarios import SCENARIOS, load_scenario
+from ..world.scene import build_world
 from .scene import HIDDEN_BY_DEFAULT, LAYERS, SceneLayers, load_urdf_meshes
 
 TRACE_POINTS = 2000

@@ -19,8 +19,9 @@ from typing import Any
 import numpy as np
 import viser
 
-from ..sim.simulate import RunResult, build_world
+from ..sim.simulate import RunResult
 from ..world.scenarios import Scenario, load_scenario
+from ..world.scene import build_world
 from .scene import SceneLayers, load_urdf_meshes
 
 

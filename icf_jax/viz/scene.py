@@ -22,11 +22,11 @@ import trimesh
 import viser
 from scipy.spatial.transform import Rotation
 
-from ..agents.rollout import World
 from ..robot.kinematics import forward_kinematics
 from ..world.cloud import cloud_at
 from ..world.primitives import obstacle_states
 from ..world.scenarios import Scenario
+from ..world.scene import World
 
 CLOUD_COLOR = (30, 144, 255)
 LAYERS = (

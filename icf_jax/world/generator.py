@@ -23,7 +23,7 @@ import numpy as np
 
 from ..robot.ik import solve_ik
 from ..robot.model import PANDA_HOME, RobotModel, RobotSource, panda_source
-from ..sim.judge import Judge
+from ..world.mujoco_scene import Judge
 from .primitives import Motion, Obstacle
 from .scenarios import DOWN, Scenario, make_scenario
 

@@ -1,4 +1,6 @@
-"""The judge: exact robot-obstacle clearance by MuJoCo, independent of the planner's cloud.
+"""The MuJoCo scene of robot + obstacles, and the judge: exact robot-obstacle clearance by MuJoCo,
+independent of the planner's cloud. The global planner's validity checker and the scenario
+generator use the same scene (its public geom accessors).
 
 A MuJoCo model of the robot plus one mocap body per obstacle (so obstacles can move) is compiled
 from the robot's MjSpec. :meth:`Judge.clearance` sets the joint positions and the obstacle
@@ -18,7 +20,7 @@ import numpy as np
 from jaxtyping import ArrayLike
 
 from ..robot.model import RobotSource
-from ..world.primitives import Obstacle
+from .primitives import Obstacle
 
 _GEOM_TYPES = {
     "sphere": mujoco.mjtGeom.mjGEOM_SPHERE,
@@ -63,18 +65,19 @@ class Judge:
                 rgba=[0.8, 0.3, 0.3, 0.6],
             )
         self.mj = spec.compile()
+        # geom ids of the obstacles (one each, in order) and of the robot's colliding geoms
         self.data = mujoco.MjData(self.mj)
         obstacle_bodies = {self.mj.body(f"obstacle_{i}").id for i in range(len(self.obstacles))}
         geom_body = self.mj.geom_bodyid
-        self._obstacle_geoms = np.array(
+        self.obstacle_geoms = np.array(
             [g for g in range(self.mj.ngeom) if geom_body[g] in obstacle_bodies], dtype=int
         )
-        if len(self._obstacle_geoms) != len(self.obstacles):
+        if len(self.obstacle_geoms) != len(self.obstacles):
             raise RuntimeError(
-                f"judge model kept {len(self._obstacle_geoms)} of {len(self.obstacles)} "
+                f"judge model kept {len(self.obstacle_geoms)} of {len(self.obstacles)} "
                 "obstacle geoms"
             )
-        self._robot_geoms = np.array(
+        self.robot_geoms = np.array(
             [
                 g
                 for g in range(self.mj.ngeom)
@@ -102,10 +105,10 @@ class Judge:
     def clearance(self, q: ArrayLike, t: float = 0.0) -> Clearance:
         """Minimum signed distance between robot and obstacles at ``q`` and time ``t``."""
         self.set_state(q, t)
-        if len(self._obstacle_geoms) == 0:
+        if len(self.obstacle_geoms) == 0:
             return Clearance(_FAR, "", "")
         m, d = self.mj, self.data
-        rg, og = self._robot_geoms, self._obstacle_geoms
+        rg, og = self.robot_geoms, self.obstacle_geoms
         centre = np.linalg.norm(d.geom_xpos[rg][:, None] - d.geom_xpos[og][None], axis=-1)
         bound = centre - m.geom_rbound[rg][:, None] - m.geom_rbound[og][None]
         best, pair = _FAR, (0, 0)
@@ -131,7 +134,7 @@ class Judge:
         """World centres and radii of the robot's sphere geoms at the last :meth:`set_state`."""
         sph = [
             g
-            for g in self._robot_geoms
+            for g in self.robot_geoms
             if int(self.mj.geom_type[g]) == int(mujoco.mjtGeom.mjGEOM_SPHERE)
         ]
         return self.data.geom_xpos[sph].copy(), self.mj.geom_size[sph, 0].copy()
