@@ -31,12 +31,18 @@ from .world.cloud import cloud_from_points as cloud_from_points
 from .world.cloud import cloud_template as cloud_template
 from .world.cloud import cluster_points as cluster_points
 from .world.cloud import estimate_normals as estimate_normals
+from .world.downsample import voxel_downsample as voxel_downsample
 from .world.generator import random_scenario as random_scenario
 from .world.mbm import MBMError as MBMError
 from .world.mbm import load_mbm_problem as load_mbm_problem
 from .world.mbm import mbm_problem_files as mbm_problem_files
 from .world.mujoco_scene import Clearance as Clearance
 from .world.mujoco_scene import Judge as Judge
+from .world.neighbours import CloudIndex as CloudIndex
+from .world.neighbours import GridSpec as GridSpec
+from .world.neighbours import build_index as build_index
+from .world.neighbours import robot_grid as robot_grid
+from .world.neighbours import workspace_grid as workspace_grid
 from .world.primitives import Motion as Motion
 from .world.primitives import Obstacle as Obstacle
 from .world.primitives import ObstacleError as ObstacleError
@@ -46,5 +52,8 @@ from .world.primitives import stack_obstacles as stack_obstacles
 from .world.scenarios import SCENARIOS as SCENARIOS
 from .world.scenarios import Scenario as Scenario
 from .world.scenarios import load_scenario as load_scenario
+from .world.scene import World as World
+from .world.scene import build_world as build_world
+from .world.scene import with_fixed_cloud as with_fixed_cloud
 
 __version__ = "0.1.0"

@@ -34,7 +34,7 @@ from functools import reduce
 
 import jax
 import jax.numpy as jnp
-from jaxtyping import Array, Float
+from jaxtyping import Array, Float, Int
 
 from ._pytree import PyTree, static
 from ._sums import total
@@ -45,6 +45,7 @@ from .robot.kinematics import forward_kinematics, jacobians
 from .robot.model import RobotModel
 from .robot.so3 import rotation_error
 from .world.cloud import PointCloud
+from .world.neighbours import CloudIndex, gather, gather_cloud
 
 CONTROL_LAWS = ("cf", "cf-fixed", "apf")
 # The agent planners (CFP, ICF) start from a 0.1 rad joint-limit margin: with 0.15 the spring on
@@ -261,6 +262,9 @@ class Command(PyTree):
     f_cp: Float[Array, "k 3"]
     k_vlc: Float[Array, ""]
     closest: Float[Array, ""]  # distance from the end effector to the closest cloud point [m]
+    # range-culled candidates that did not fit the neighbour budget, summed over the control
+    # points (0 without culling, and whenever no list overflowed)
+    overflow: Int[Array, ""]
 
 
 def control_command(
@@ -272,8 +276,15 @@ def control_command(
     goal_pos: Float[Array, " 3"],
     goal_rot: Float[Array, "3 3"],
     fallback: Float[Array, ""],
+    index: CloudIndex | None = None,
 ) -> Command:
-    """The joint velocity command of the paper's control law for the given method."""
+    """The joint velocity command of the paper's control law for the given method.
+
+    With ``index`` (a :class:`CloudIndex` of ``cloud``) each control point sees only the cloud
+    points near it (``world.neighbours``): the same forces as with every point, as long as
+    ``d_range`` (and APF's ``rho_0``) do not exceed the index's radius and no neighbour list
+    overflows (``Command.overflow``).
+    """
     p = params
     kin = forward_kinematics(model, q)
     jac = jacobians(model, kin)
@@ -288,7 +299,21 @@ def control_command(
     points = jnp.concatenate([kin.ee_pos[None], kin.cp_pos])
     velocities = jnp.concatenate([xd_ee[None], xd_cp])
     is_body = (jnp.arange(points.shape[0]) > 0)[:, None]
-    if p.method != "cf" and cloud.rigid:  # per-obstacle field vectors, rigid obstacles
+    overflow = jnp.zeros((), jnp.int32)
+    if index is not None:  # range culling: one candidate cloud (k, m) per control point
+        nb = gather(index, points)
+        overflow = jnp.sum(nb.overflow)
+        local = gather_cloud(cloud, nb)
+        field = None
+        if p.method != "cf":
+            field = jnp.take_along_axis(p.field, local.obstacle_id[..., None], axis=1)
+        forces = cp_forces(
+            local, points, velocities, field, p.k_cf, p.d_range, p.alpha, p.beta, p.v_min, goal_dir
+        )
+        closest_cloud = local.replace(
+            points=local.points[0], velocities=local.velocities[0], valid=local.valid[0]
+        )
+    elif p.method != "cf" and cloud.rigid:  # per-obstacle field vectors, rigid obstacles
         forces = cp_forces_rigid(
             cloud, points, velocities, p.field, p.k_cf, p.d_range, p.alpha, p.beta, p.v_min
         )
@@ -297,7 +322,12 @@ def control_command(
         forces = cp_forces(
             cloud, points, velocities, field, p.k_cf, p.d_range, p.alpha, p.beta, p.v_min, goal_dir
         )
-    if p.method == "apf":
+    if index is None:
+        closest_cloud = cloud
+    if p.method == "apf" and index is not None:
+        apf = jax.vmap(lambda x, c: apf_force(c, x, num_obstacles, p.apf_eta, p.apf_rho_0))
+        f_ee_like = f_body = apf(points, local)
+    elif p.method == "apf":
         apf = jax.vmap(lambda x: apf_force(cloud, x, num_obstacles, p.apf_eta, p.apf_rho_0))
         f_ee_like = f_body = apf(points)
     else:
@@ -311,8 +341,8 @@ def control_command(
     # closest cloud point of the end effector (inf and no pull when the cloud is empty)
     d_min = forces.closest_distance
     found = jnp.isfinite(d_min)
-    x_c = jnp.where(found, cloud.points[forces.closest_index], kin.ee_pos)
-    v_c = jnp.where(found, cloud.velocities[forces.closest_index], 0.0)
+    x_c = jnp.where(found, closest_cloud.points[forces.closest_index], kin.ee_pos)
+    v_c = jnp.where(found, closest_cloud.velocities[forces.closest_index], 0.0)
     if p.method == "apf":
         w = jnp.ones((), model.dtype)
     else:
@@ -346,4 +376,5 @@ def control_command(
         f_cp=f_cp,
         k_vlc=kv,
         closest=d_min,
+        overflow=overflow,
     )

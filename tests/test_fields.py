@@ -400,3 +400,29 @@ def test_random_and_degenerate_heuristics_are_unit_and_finite():
     assert_close(jnp.linalg.norm(b, axis=1), np.ones(2), 1e-9)
     with pytest.raises(ValueError, match="unknown heuristic"):
         field_vectors("magic", cloud, x, jnp.zeros(3), goal, x, 2)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_still_path_matches_numpy(seed):
+    """A cloud at rest (``still``): the factored kernel against the NumPy transcription, for
+    given field vectors, and against the general kernel for the velocity heuristic."""
+    rng = np.random.default_rng(100 + seed)
+    cloud = random_cloud(rng, n=80, moving=False)
+    still = cloud.replace(still=True)
+    xs = rng.uniform(-0.1, 0.1, size=(4, 3))
+    xds = rng.normal(scale=0.2, size=(4, 3))
+    xds[1] = 0.01 * xds[1]  # below v_ref: the fade
+    b = rng.normal(size=(4, cloud.capacity, 3))
+    got = cp_forces(
+        still, jnp.asarray(xs), jnp.asarray(xds), jnp.asarray(b), K_CF, D_RANGE, ALPHA, BETA, V_REF
+    )
+    for k in range(4):
+        assert len(np_active(cloud, xs[k])) > 3
+        assert_close(got.cf[k], np_cf(cloud, xs[k], xds[k], b[k]), 1e-9)
+        assert_close(got.repulsive[k], np_repulsive(cloud, xs[k], xds[k]), 1e-9)
+        assert_close(got.fallback[k], np_fallback(cloud, xs[k]), 1e-9)
+    goal = jnp.asarray([0.3, 0.2, 0.1])
+    args = (jnp.asarray(xs), jnp.asarray(xds), None, K_CF, D_RANGE, ALPHA, BETA, V_REF, goal)
+    a, g = cp_forces(still, *args), cp_forces(cloud, *args)
+    for name in ("cf", "repulsive", "fallback", "active", "closest_distance", "closest_index"):
+        assert_close(getattr(a, name), getattr(g, name), 1e-9)

@@ -17,8 +17,7 @@ from jaxtyping import Array, Float
 from .._pytree import PyTree
 from ..control import Command, ControlParams, control_command
 from ..robot.model import RobotModel
-from ..world.cloud import cloud_at
-from ..world.scene import World
+from ..world.scene import World, scene_cloud
 
 
 class RobotState(PyTree):
@@ -44,7 +43,7 @@ def step_with_command(
     params: ControlParams, state: RobotState, world: World
 ) -> tuple[RobotState, Command]:
     """One control period: sense the cloud at t, command, integrate; also the command."""
-    cloud = cloud_at(world.template, world.obstacles, state.t)
+    cloud = scene_cloud(world, state.t)
     cmd = control_command(
         params,
         world.model,
@@ -54,6 +53,7 @@ def step_with_command(
         world.goal_pos,
         world.goal_rot,
         state.fallback,
+        world.index,
     )
     new = state.replace(q=state.q + cmd.dq * params.dt, dq=cmd.dq, t=state.t + params.dt)
     return new, cmd

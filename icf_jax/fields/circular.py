@@ -139,7 +139,13 @@ def cp_forces(
     ``field[k, i]`` is the field vector b for control point k at cloud point i (e.g.
     ``B[:, cloud.obstacle_id]``). With ``field=None`` the current of every point is chosen by the
     velocity heuristic instead (:func:`velocity_current`; needs ``goal_dir``).
+
+    The cloud is either shared by all control points (arrays (n, ...)) or one per control point
+    (arrays (k, m, ...), e.g. the range-culled candidates of ``world.neighbours.gather_cloud``);
+    ``closest_index`` indexes the cloud, or row 0 of a per-point cloud.
     """
+    if cloud.still:
+        return _cp_forces_still(cloud, x, xd, field, k_cf, d_range, alpha, beta, v_ref, goal_dir)
     # Components as contiguous rows: (3, n) for the cloud, (3, k, 1) for the control points.
     p, n, v = _rows(cloud.points), _rows(cloud.normals), _rows(cloud.velocities)
     xs, xds = _rows(x, column=True), _rows(xd, column=True)
@@ -168,7 +174,8 @@ def cp_forces(
     total = jnp.sum(jnp.stack([*cf, *rep, *fb, maskf], axis=-1), axis=-2)
     count = total[..., 9]
     mean = total[..., :9] / jnp.maximum(count, 1.0)[..., None]
-    masked = jnp.where(cloud.valid, dist[0], jnp.inf)
+    valid0 = cloud.valid if cloud.valid.ndim == 1 else cloud.valid[0]  # per-CP clouds: row 0
+    masked = jnp.where(valid0, dist[0], jnp.inf)
     return CPForces(
         cf=mean[..., 0:3],
         repulsive=mean[..., 3:6],
@@ -176,6 +183,66 @@ def cp_forces(
         active=count,
         closest_distance=jnp.min(masked),
         closest_index=jnp.argmin(masked),
+    )
+
+
+def _cp_forces_still(
+    cloud: PointCloud,
+    x: Float[Array, "k 3"],
+    xd: Float[Array, "k 3"],
+    field: Array | None,
+    k_cf: Array,
+    d_range: Array,
+    alpha: Array,
+    beta: Array,
+    v_ref: Array,
+    goal_dir: Float[Array, " 3"] | None,
+) -> CPForces:
+    """:func:`cp_forces` for a cloud at rest (``cloud.still``): dd = -xd is one vector per
+    control point, so dd_hat and the fade leave the sums over the points, which become
+
+        sum_i w_i perp(c_i, dd_hat) = perp(sum_i w_i c_i, dd_hat),   c_i = n_i x b_i,
+        sum_i a_i d_hat_i  (repulsive and fallback alike),
+
+    and only distances, masks, weights and c_i are evaluated per (control point, point): 7 sums
+    instead of 10, and about half the arithmetic per pair. Equal to the general path up to
+    rounding (tested)."""
+    p, n = _rows(cloud.points), _rows(cloud.normals)
+    xs = _rows(x, column=True)
+    d = _sub(p, xs)
+    sq = _dot(d, d)
+    inv = jnp.where(sq > EPS * EPS, jax.lax.rsqrt(jnp.maximum(sq, EPS * EPS)), 0.0)
+    dist = sq * inv
+    mask = cloud.valid & (_dot(n, d) < 0.0) & (dist <= d_range)
+    maskf = mask.astype(x.dtype)
+    if field is None:
+        if goal_dir is None:
+            raise ValueError("the velocity heuristic needs goal_dir")
+        current = velocity_current(n, _rows(xd, column=True), _split(goal_dir))
+    else:
+        current = _cross(n, _rows(field))
+    w_cf = maskf * k_cf * jnp.minimum(inv, 1.0 / MIN_DISTANCE)
+    w_d = maskf * logistic(dist, alpha, beta) * inv  # a_i / |d_i|: sum w_d d = sum a d_hat
+    sums = [jnp.sum(c, axis=-1) for c in (*_scale(current, w_cf), *_scale(d, w_d), maskf)]
+    s_c, toward, count = jnp.stack(sums[0:3], -1), jnp.stack(sums[3:6], -1), sums[6]
+    dd_hat = safe_unit(-xd)
+    fade = jnp.minimum(1.0, safe_norm(xd) / jnp.maximum(v_ref, EPS))[:, None]
+    scale = 1.0 / jnp.maximum(count, 1.0)[:, None]
+
+    def perp(a: Array, u: Array) -> Array:
+        return jnp.stack(_perp(_split(a), _split(u)), axis=-1)
+
+    valid0 = cloud.valid if cloud.valid.ndim == 1 else cloud.valid[0]
+    masked = jnp.where(valid0, dist[0], jnp.inf)
+    closest = jnp.min(masked)
+    index = jnp.arange(masked.shape[0], dtype=jnp.int32)
+    return CPForces(
+        cf=fade * perp(s_c, dd_hat) * scale,
+        repulsive=fade * perp(-toward, dd_hat) * scale,
+        fallback=-toward * scale,
+        active=count,
+        closest_distance=closest,
+        closest_index=jnp.min(jnp.where(masked == closest, index, masked.shape[0] - 1)),
     )
 
 

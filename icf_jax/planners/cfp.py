@@ -38,8 +38,7 @@ from ..agents.rollout import RobotState
 from ..control import AGENT_JLA_MARGIN, ControlParams, make_params
 from ..fields.heuristics import HEURISTICS, field_vectors
 from ..robot.kinematics import forward_kinematics
-from ..world.cloud import cloud_at
-from ..world.scene import World
+from ..world.scene import World, scene_cloud
 from .planner import Decision, Refiner, agent_decision
 
 DEFAULT_PARAM_SETS: tuple[tuple[str, dict[str, float]], ...] = (
@@ -62,7 +61,7 @@ def heuristic_field_sets(
     """Field vectors [heuristic, point, obstacle, 3] of control points at ``points`` (velocity
     ``velocities``) in the world snapshot taken at real time ``t``, ``agent_t`` later."""
     snap = snapshot_world(world, t)
-    cloud = cloud_at(snap.template, snap.obstacles, agent_t)
+    cloud = scene_cloud(snap, agent_t)
     num_obstacles = world.obstacles.capacity
     sets = []
     for i, h in enumerate(heuristics):

@@ -51,9 +51,8 @@ from ..global_planning.extraction import Extraction, extract_field_vectors
 from ..global_planning.ompl_plan import PlanRequest, PlanResponse, obstacles_at
 from ..global_planning.worker import PlannerWorker
 from ..robot.kinematics import forward_kinematics
-from ..world.cloud import cloud_at
 from ..world.scenarios import Scenario
-from ..world.scene import World
+from ..world.scene import World, scene_cloud
 from .cfp import EncounterSpawner, heuristic_field_sets
 from .planner import Decision, Refiner, agent_decision
 
@@ -73,7 +72,7 @@ DERIVED_PARAM_SETS: tuple[tuple[str, dict[str, float], dict[str, float]], ...] =
 @functools.partial(jax.jit, static_argnames="num_obstacles")
 def _extract(world: World, t, path, radius, num_obstacles: int) -> Extraction:
     snap = snapshot_world(world, t)
-    cloud = cloud_at(snap.template, snap.obstacles, jnp.zeros((), t.dtype))
+    cloud = scene_cloud(snap, jnp.zeros((), t.dtype))
     return extract_field_vectors(world.model, cloud, path, num_obstacles, radius)
 
 

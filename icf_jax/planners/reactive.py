@@ -15,8 +15,9 @@ import numpy as np
 from ..control import ControlParams, control_command, make_params
 from ..fields.heuristics import goal_heuristic
 from ..robot.kinematics import forward_kinematics
-from ..world.cloud import PointCloud, cloud_at
-from ..world.scene import World
+from ..world.cloud import PointCloud
+from ..world.neighbours import CloudIndex
+from ..world.scene import World, scene_cloud
 
 REACTIVE_METHODS = {
     "apf": "Khatib's artificial potential field (repulsion from each obstacle's closest point)",
@@ -33,7 +34,7 @@ def reactive_params(world: World, q_start, method: str, **overrides: float) -> C
     params = make_params(model, world.obstacles.capacity, method, **overrides)
     if method != "cf-fixed":
         return params
-    cloud = cloud_at(world.template, world.obstacles, 0.0)
+    cloud = scene_cloud(world, jnp.zeros((), world.model.dtype))
     kin = forward_kinematics(model, jnp.asarray(q_start, model.dtype))
     goal_dir = world.goal_pos - kin.ee_pos
     points = jnp.concatenate([kin.ee_pos[None], kin.cp_pos])
@@ -59,8 +60,24 @@ class Controller:
         self.goal_rot = goal_rot
         self._fn = jax.jit(control_command)
 
-    def command(self, q, dq, cloud: PointCloud, fallback: bool = False) -> np.ndarray:
+    def command(
+        self, q, dq, cloud: PointCloud, fallback: bool = False, index: CloudIndex | None = None
+    ) -> np.ndarray:
+        """The command; with ``index`` (``build_index(cloud, spec)`` of this same cloud, built
+        when the cloud changes) each control point sees only the points near it."""
         n = self.model.num_joints
+        if index is not None:
+            if index.order.shape[0] != cloud.points.shape[0]:
+                raise ValueError(
+                    f"index of a cloud of {index.order.shape[0]} points given with a cloud of "
+                    f"{cloud.points.shape[0]}; build it from this cloud (build_index)"
+                )
+            reach = max(float(self.params.d_range), float(self.params.apf_rho_0))
+            if reach > index.spec.radius:
+                raise ValueError(
+                    f"the index radius {index.spec.radius} m is below the controller's range "
+                    f"{reach} m (d_range, apf_rho_0); build the grid with radius >= {reach}"
+                )
         q = _finite(q, (n,), "joint positions q [rad]")
         dq = _finite(dq, (n,), "joint velocities dq [rad/s]")
         cap = cloud.points.shape[0] if cloud.points.ndim == 2 else -1
@@ -82,6 +99,7 @@ class Controller:
             jnp.asarray(self.goal_pos, dtype),
             jnp.asarray(self.goal_rot, dtype),
             jnp.asarray(float(fallback), dtype),
+            index,
         )
         out = np.asarray(cmd.dq, dtype=np.float64)
         if not np.all(np.isfinite(out)):  # unreachable for finite inputs; never pass NaN on

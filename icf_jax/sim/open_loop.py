@@ -10,8 +10,6 @@ marks it with *), reported in ``planner``.
 
 from __future__ import annotations
 
-import types
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -22,7 +20,7 @@ from ..robot.kinematics import forward_kinematics
 from ..robot.so3 import rotation_error
 from ..trajopt.plan import TRAJOPT, plan_trajopt
 from ..world.scenarios import Scenario
-from .simulate import RunResult, _Loop, build_world
+from .simulate import RunRecorder, RunResult, build_world
 
 
 def time_path(
@@ -99,7 +97,7 @@ def simulate_global(
         "checks_per_s": response.checks_per_s,
         **extra,
     }
-    loop = _Loop(scenario, world, dt)
+    loop = RunRecorder(scenario, world, dt)
     if response.path is None:
         loop.reason = f"no global plan ({response.status})"
         result = loop.result(planner, "open-loop", info, None)
@@ -115,11 +113,9 @@ def simulate_global(
     )
     ee_steps = np.asarray(kin.ee_pos, dtype=np.float64)
     for k in range(1, len(qs)):
-        state = types.SimpleNamespace(q=qs[k], t=k * dt)
-        # the pose of the state reached, so the last step can end the run with success
-        cmd = types.SimpleNamespace(ee_pos=ee_steps[k])
         loop.iters.append(0.0)  # no per-step computation: the plan is the iteration
-        if loop.record(k, state, cmd, rot[k], False):
+        # the pose of the state reached, so the last step can end the run with success
+        if loop.record(k, qs[k], k * dt, ee_steps[k], rot[k], False):
             break
     result = loop.result(planner, "open-loop", info, None)
     result.iteration_ms_median = result.iteration_ms_p99 = response.planning_time * 1e3

@@ -39,7 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..agents.rollout import RobotState, initial_state, step_with_command
-from ..control import ControlParams
+from ..control import Command, ControlParams
 from ..planners.planner import Decision, FixedPlanner, Planner
 from ..planners.reactive import reactive_params
 from ..robot.kinematics import end_effector_position
@@ -80,6 +80,8 @@ class RunResult:
     clearance: np.ndarray
     mode: str = "lockstep"
     fallback_steps: int = 0  # control steps with the fallback on
+    # control steps whose range-culled neighbour lists overflowed (points ignored; 0 expected)
+    overflow_steps: int = 0
     deadline_misses: int | None = None  # realtime mode only
     planner: dict[str, Any] = dataclasses.field(default_factory=dict)
 
@@ -102,6 +104,7 @@ class RunResult:
             "steps",
             "mode",
             "fallback_steps",
+            "overflow_steps",
             "deadline_misses",
             "planner",
         )
@@ -132,7 +135,7 @@ def _step_with_command(params: ControlParams, state: RobotState, world: World):
 _jit_step = jax.jit(_step_with_command)
 
 
-class _Loop:
+class RunRecorder:
     """Per-run bookkeeping shared by both loop modes (judge, records, end conditions)."""
 
     def __init__(self, scenario: Scenario, world: World, dt: float):
@@ -148,15 +151,35 @@ class _Loop:
         self.reason, self.err_pos, self.err_rot = "timeout", np.inf, np.inf
         self.stall_steps = int(round(STALL_WINDOW / dt))
         self.fallback_steps = 0
+        self.overflow_steps = 0
 
-    def record(self, k: int, new_state: Any, cmd: Any, rot: Any, fallback: bool) -> bool:
-        """Check and record one step (``new_state.q``/``.t``: the state reached, ``cmd.ee_pos``:
-        the end effector the command saw); True when the run ends."""
-        q_new = np.asarray(new_state.q, dtype=np.float64)
-        ee = np.asarray(cmd.ee_pos, dtype=np.float64)  # pose at the state this command saw
+    def record_step(
+        self, k: int, new_state: RobotState, cmd: Command, rot: Any, fallback: bool
+    ) -> bool:
+        """:meth:`record` for a step of the jitted loop: the state reached and its command."""
+        return self.record(
+            k, new_state.q, float(new_state.t), cmd.ee_pos, rot, fallback, int(cmd.overflow)
+        )
+
+    def record(
+        self,
+        k: int,
+        q: Any,
+        t: float,
+        ee_pos: Any,
+        rot: Any,
+        fallback: bool,
+        overflow: int = 0,
+    ) -> bool:
+        """Check and record step ``k``: ``q`` the configuration reached at time ``t`` [s],
+        ``ee_pos`` the end effector the command saw, ``rot`` its orientation error [rad],
+        ``overflow`` culled candidates that did not fit; True when the run ends."""
+        q_new = np.asarray(q, dtype=np.float64)
+        ee = np.asarray(ee_pos, dtype=np.float64)  # pose at the state this command saw
         self.ees.append(ee)
         self.rots.append(float(rot))
         self.fallback_steps += int(fallback)
+        self.overflow_steps += int(overflow > 0)
         self.err_pos = float(np.linalg.norm(ee - self.scenario.goal_pos))
         self.err_rot = float(rot)
         if self.err_pos < GOAL_POSITION_TOLERANCE and self.err_rot < GOAL_ROTATION_TOLERANCE:
@@ -165,7 +188,6 @@ class _Loop:
         if not np.all(np.isfinite(q_new)):
             self.reason = "numerical"
             return True
-        t = float(new_state.t)
         c = self.judge.clearance(q_new, t)
         self.ts.append(t)
         self.qs.append(q_new)
@@ -217,6 +239,7 @@ class _Loop:
             clearance=np.array(self.cls),
             mode=mode,
             fallback_steps=self.fallback_steps,
+            overflow_steps=self.overflow_steps,
             deadline_misses=misses,
             planner=planner,
         )
@@ -264,7 +287,7 @@ def _simulate(scenario, planner, state, world, mode, fallback, progress) -> RunR
     state = state.replace(fallback=jnp.asarray(float(decision.fallback or fallback), model.dtype))
     dt = float(params.dt)
     n_steps = int(round(scenario.time_limit / dt))
-    loop = _Loop(scenario, world, dt)
+    loop = RunRecorder(scenario, world, dt)
 
     bar = None
     if progress:
@@ -292,7 +315,9 @@ class LockstepRun:
     latest command and decision are kept for display.
     """
 
-    def __init__(self, loop: _Loop, planner: Planner, decision: Decision, state, world, n_steps):
+    def __init__(
+        self, loop: RunRecorder, planner: Planner, decision: Decision, state, world, n_steps
+    ):
         self.loop, self.planner, self.world, self.n_steps = loop, planner, world, n_steps
         self.params, self.state = decision.params, state
         self.decision = decision
@@ -312,7 +337,7 @@ class LockstepRun:
         new_state, cmd, rot = jax.block_until_ready(_jit_step(self.params, self.state, self.world))
         self.loop.iters.append(time.perf_counter() - t0)
         self.cmd = cmd
-        self.done = self.loop.record(k, new_state, cmd, rot, bool(self.state.fallback > 0.5))
+        self.done = self.loop.record_step(k, new_state, cmd, rot, bool(self.state.fallback > 0.5))
         if not self.done:
             self.state = new_state
         self.k += 1
@@ -330,11 +355,11 @@ def start_lockstep(
     state = state.replace(fallback=jnp.asarray(float(decision.fallback or fallback), model.dtype))
     dt = float(decision.params.dt)
     jax.block_until_ready(_jit_step(decision.params, state, world))  # compile before timing
-    loop = _Loop(scenario, world, dt)
+    loop = RunRecorder(scenario, world, dt)
     return LockstepRun(loop, planner, decision, state, world, int(round(scenario.time_limit / dt)))
 
 
-def _lockstep(loop: _Loop, planner: Planner, params, state, world, n_steps, bar) -> None:
+def _lockstep(loop: RunRecorder, planner: Planner, params, state, world, n_steps, bar) -> None:
     decision = Decision(params, bool(state.fallback > 0.5))
     run = LockstepRun(loop, planner, decision, state, world, n_steps)
     while not run.step():
@@ -343,7 +368,7 @@ def _lockstep(loop: _Loop, planner: Planner, params, state, world, n_steps, bar)
             bar.set_postfix(err=f"{loop.err_pos:.3f}", clear=f"{loop.cls[-1]:.3f}")
 
 
-def _realtime(loop: _Loop, planner: Planner, params, state, world, n_steps, bar) -> int:
+def _realtime(loop: RunRecorder, planner: Planner, params, state, world, n_steps, bar) -> int:
     latest = {"state": state, "decision": None}
     lock = threading.Lock()
     done = threading.Event()
@@ -378,7 +403,7 @@ def _realtime(loop: _Loop, planner: Planner, params, state, world, n_steps, bar)
             t0 = time.perf_counter()
             new_state, cmd, rot = jax.block_until_ready(_jit_step(params, state, world))
             loop.iters.append(time.perf_counter() - t0)
-            if loop.record(k, new_state, cmd, rot, bool(state.fallback > 0.5)):
+            if loop.record_step(k, new_state, cmd, rot, bool(state.fallback > 0.5)):
                 break
             state = new_state
             with lock:

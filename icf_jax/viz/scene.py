@@ -23,10 +23,9 @@ import viser
 from scipy.spatial.transform import Rotation
 
 from ..robot.kinematics import forward_kinematics
-from ..world.cloud import cloud_at
 from ..world.primitives import obstacle_states
 from ..world.scenarios import Scenario
-from ..world.scene import World
+from ..world.scene import World, scene_cloud
 
 CLOUD_COLOR = (30, 144, 255)
 LAYERS = (
@@ -207,7 +206,7 @@ class SceneLayers:
             "field vectors": [self.fields],
         }
         self._fk = jax.jit(lambda q: forward_kinematics(model, q))
-        self._cloud = jax.jit(lambda t: cloud_at(world.template, world.obstacles, t))
+        self._cloud = jax.jit(lambda t: scene_cloud(world, t))
         self._obstacle_pos = jax.jit(lambda t: obstacle_states(world.obstacles, t)[0])
 
     def set_visible(self, layer: str, visible: bool) -> None:

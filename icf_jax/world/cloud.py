@@ -33,6 +33,9 @@ class PointCloud(PyTree):
 
     ``rigid`` (static) promises that all points of one obstacle share one velocity (true for
     clouds of translating primitives); the forces then use a faster, algebraically equal path.
+    ``still`` (static) promises that every velocity is zero (a static scene, a sensor cloud
+    without velocities): the relative velocity is then one vector per control point, and the
+    forces factor the same way.
     """
 
     points: Float[Array, "n 3"]
@@ -41,6 +44,7 @@ class PointCloud(PyTree):
     obstacle_id: Int[Array, " n"]
     valid: Bool[Array, " n"]
     rigid: bool = static(default=False)
+    still: bool = static(default=False)
 
     @property
     def capacity(self) -> int:
@@ -247,6 +251,7 @@ def cloud_from_points(
         obstacle_id=jnp.asarray(np.concatenate([labels, np.zeros(pad, dtype=int)]), jnp.int32),
         valid=jnp.arange(capacity) < len(pts),
         rigid=velocities is None,
+        still=velocities is None,
     )
 
 

@@ -1,0 +1,217 @@
+"""Range culling of a point cloud: a uniform grid over the robot's workspace, so that each control
+point touches only the cloud points near it (static shapes throughout).
+
+A :class:`GridSpec` (static) fixes the grid: an axis-aligned box of ``dims`` cells of side
+``cell`` [m] from ``origin``, a query ``radius`` [m] and a per-query budget ``max_candidates``.
+:func:`build_index` sorts the cloud's valid points by cell (one sort, jittable; run it when the
+cloud changes: once for a static scene, once per sensor frame) and keeps each cell's start and
+count in the sorted order. :func:`gather` then lists, for each query point x, the points of every
+cell that intersects the ball |p - x| <= radius, packed into ``max_candidates`` slots: an
+exclusive prefix sum over the visited cells' counts and one ``searchsorted`` per slot map slots
+to (cell, rank). Every point within ``radius`` of x is in the list unless the list overflows;
+the overflow (candidates that did not fit) is returned per query, so callers count and report it
+instead of truncating silently.
+
+Points outside the box are dropped from the index. A box that contains every reachable control
+point grown by ``radius`` (:func:`workspace_grid`) loses nothing: such points are farther than
+``radius`` from every control point.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Bool, Float, Int
+
+from .._pytree import PyTree, static
+from ..robot.model import RobotModel
+from .cloud import PointCloud
+
+
+class GridSpec(PyTree):
+    """A uniform grid (all static): ``dims`` cells of side ``cell`` [m] from ``origin`` [m]."""
+
+    origin: tuple[float, float, float] = static()
+    cell: float = static()
+    dims: tuple[int, int, int] = static()
+    radius: float = static()  # query radius [m]: d_range (and the APF's rho_0) must not exceed it
+    max_candidates: int = static()  # slots per query point
+
+    @property
+    def num_cells(self) -> int:
+        return self.dims[0] * self.dims[1] * self.dims[2]
+
+    @property
+    def span(self) -> int:
+        """Cells visited per axis by one query."""
+        return 2 * math.ceil(self.radius / self.cell) + 1
+
+
+def workspace_grid(
+    center: Float[np.ndarray, " 3"],
+    reach: float,
+    radius: float = 0.25,
+    cell: float | None = None,
+    max_candidates: int = 1024,
+) -> GridSpec:
+    """A grid covering the ball of ``reach`` [m] around ``center`` (e.g. the robot base) grown by
+    ``radius``; cells of ``radius / 4`` unless given (fewer candidates than larger cells, at
+    span**3 = 729 cell lookups per query)."""
+    for name, v in (("reach", reach), ("radius", radius)):
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError(f"{name} = {v} must be a positive length [m]")
+    if max_candidates < 1:
+        raise ValueError(f"max_candidates = {max_candidates} must be >= 1")
+    cell = radius / 4 if cell is None else float(cell)
+    if not (math.isfinite(cell) and cell > 0):
+        raise ValueError(f"cell = {cell} must be a positive length [m]")
+    half = reach + radius
+    n = math.ceil(2 * half / cell)
+    c = np.asarray(center, dtype=np.float64).reshape(3)
+    origin = tuple(float(v) for v in c - n * cell / 2)
+    return GridSpec(
+        origin=origin,  # type: ignore[arg-type]
+        cell=cell,
+        dims=(n, n, n),
+        radius=float(radius),
+        max_candidates=int(max_candidates),
+    )
+
+
+def reach_bound(model: RobotModel) -> float:
+    """An upper bound [m] on the distance from the world origin of every control point, the end
+    effector and every collision sphere's surface over all configurations (the chain's offsets
+    added up; a hinge moves a point by at most twice its anchor's offset)."""
+    body_pos = np.linalg.norm(np.asarray(model.body_pos, dtype=np.float64), axis=-1)
+    joint_pos = np.linalg.norm(np.asarray(model.joint_pos, dtype=np.float64), axis=-1)
+    bound = np.zeros(model.num_bodies)
+    for b, parent in enumerate(model.body_parent):
+        own = body_pos[b] + 2 * sum(
+            joint_pos[j] for j, jb in enumerate(model.joint_body) if jb == b
+        )
+        bound[b] = own + (bound[parent] if parent >= 0 else 0.0)
+    spheres = np.linalg.norm(np.asarray(model.sphere_center, dtype=np.float64), axis=-1)
+    spheres = spheres + np.asarray(model.sphere_radius, dtype=np.float64)
+    cps = np.linalg.norm(np.asarray(model.cp_pos, dtype=np.float64), axis=-1)
+    ee = float(np.linalg.norm(np.asarray(model.ee_pos, dtype=np.float64)))
+    reach = [bound[model.ee_body] + ee]
+    reach += [bound[b] + r for b, r in zip(model.sphere_body, spheres, strict=True)]
+    reach += [bound[b] + r for b, r in zip(model.cp_body, cps, strict=True)]
+    return float(max(reach))
+
+
+def robot_grid(
+    model: RobotModel, radius: float = 0.25, cell: float | None = None, max_candidates: int = 1024
+) -> GridSpec:
+    """:func:`workspace_grid` around the world origin for everything ``model`` can reach: the
+    same grid (one compilation) for every scene of this robot."""
+    return workspace_grid(np.zeros(3), reach_bound(model), radius, cell, max_candidates)
+
+
+class CloudIndex(PyTree):
+    """A cloud's points sorted by grid cell: ``order`` (point indices, valid points in the box
+    first), and per cell the start in ``order`` and the count."""
+
+    order: Int[Array, " n"]
+    start: Int[Array, " num_cells"]
+    count: Int[Array, " num_cells"]
+    spec: GridSpec = static()
+
+
+def _cell_coords(spec: GridSpec, x: Float[Array, "... 3"]) -> Int[Array, "... 3"]:
+    origin = jnp.asarray(spec.origin, x.dtype)
+    return jnp.floor((x - origin) / spec.cell).astype(jnp.int32)
+
+
+def _flat(spec: GridSpec, c: Int[Array, "... 3"]) -> Int[Array, " ..."]:
+    return (c[..., 0] * spec.dims[1] + c[..., 1]) * spec.dims[2] + c[..., 2]
+
+
+def build_index(cloud: PointCloud, spec: GridSpec) -> CloudIndex:
+    """Sort ``cloud``'s valid points by cell (jittable; invalid and out-of-box points last)."""
+    if cloud.points.ndim != 2:
+        raise ValueError(f"build_index needs a flat cloud (n, 3), got {cloud.points.shape}")
+    c = _cell_coords(spec, cloud.points)
+    inside = jnp.all((c >= 0) & (c < jnp.asarray(spec.dims)), axis=-1) & cloud.valid
+    key = jnp.where(inside, _flat(spec, jnp.clip(c, 0, jnp.asarray(spec.dims) - 1)), spec.num_cells)
+    order = jnp.argsort(key, stable=True).astype(jnp.int32)
+    # per-cell counts by a scatter-add, starts by their exclusive prefix sum: O(n + cells)
+    count = jnp.zeros(spec.num_cells + 1, jnp.int32).at[key].add(1)[: spec.num_cells]
+    start = jnp.cumsum(count) - count
+    return CloudIndex(order=order, start=start.astype(jnp.int32), count=count, spec=spec)
+
+
+class Neighbours(PyTree):
+    """Candidate points of K query points: cloud indices, which slots hold a point, and how
+    many candidates did not fit the budget (0 unless the list overflowed)."""
+
+    index: Int[Array, "k m"]
+    valid: Bool[Array, "k m"]
+    overflow: Int[Array, " k"]
+
+
+def _column_offsets(span: int) -> np.ndarray:
+    r = np.arange(span) - span // 2
+    return np.stack(np.meshgrid(r, r, indexing="ij"), -1).reshape(-1, 2).astype(np.int32)
+
+
+def gather(index: CloudIndex, x: Float[Array, "k 3"]) -> Neighbours:
+    """The points of every cell within ``spec.radius`` of each of the K points ``x`` (jittable).
+
+    Cells are numbered with z fastest, so the cells of one (x, y) column that meet the ball are
+    one contiguous range of the sorted points: a query visits span**2 column ranges (the z
+    extent of each cut to the ball) instead of span**3 cells.
+    """
+    spec = index.spec
+    dims = jnp.asarray(spec.dims, jnp.int32)
+    r = spec.radius
+    origin = jnp.asarray(spec.origin, x.dtype)
+    cols = _cell_coords(spec, x)[:, None, :2] + jnp.asarray(_column_offsets(spec.span))[None]
+    inside = jnp.all((cols >= 0) & (cols < dims[:2]), axis=-1)  # (k, c)
+    lo = origin[:2] + cols.astype(x.dtype) * spec.cell
+    xy = x[:, None, :2]
+    gap = jnp.maximum(jnp.maximum(lo - xy, xy - (lo + spec.cell)), 0.0)
+    gap_sq = gap[..., 0] ** 2 + gap[..., 1] ** 2
+    half = jnp.sqrt(jnp.maximum(r * r - gap_sq, 0.0))  # z half-extent of the ball over the column
+    z = x[:, None, 2]
+    z_lo = jnp.floor((z - half - origin[2]) / spec.cell).astype(jnp.int32)
+    z_hi = jnp.floor((z + half - origin[2]) / spec.cell).astype(jnp.int32)
+    use = inside & (gap_sq <= r * r) & (z_hi >= 0) & (z_lo < dims[2])
+    z_lo, z_hi = jnp.clip(z_lo, 0, dims[2] - 1), jnp.clip(z_hi, 0, dims[2] - 1)
+    cols = jnp.clip(cols, 0, dims[:2] - 1)
+    base = (cols[..., 0] * dims[1] + cols[..., 1]) * dims[2]
+    first, last = base + z_lo, base + z_hi
+    start = index.start[first]
+    count = jnp.where(use, index.start[last] + index.count[last] - start, 0)  # (k, c)
+    cum = jnp.cumsum(count, axis=-1)  # inclusive
+    num = cum[:, -1]
+    slots = jnp.arange(spec.max_candidates, dtype=cum.dtype)
+    # column of each slot: the first column whose inclusive sum exceeds the slot number
+    col_of = jax.vmap(lambda c: jnp.searchsorted(c, slots, side="right", method="scan"))(cum)
+    col_of = jnp.minimum(col_of, cum.shape[-1] - 1)
+    before = jnp.take_along_axis(cum - count, col_of, axis=-1)
+    pos = jnp.take_along_axis(start, col_of, axis=-1) + slots[None] - before
+    valid = slots[None] < num[:, None]
+    pos = jnp.where(valid, pos, 0)
+    return Neighbours(
+        index=index.order[jnp.clip(pos, 0, index.order.shape[0] - 1)],
+        valid=valid,
+        overflow=jnp.maximum(num - spec.max_candidates, 0),
+    )
+
+
+def gather_cloud(cloud: PointCloud, nb: Neighbours) -> PointCloud:
+    """The candidate points as a per-query cloud: arrays (k, m, ...) instead of (n, ...)."""
+    i = nb.index
+    return PointCloud(
+        points=cloud.points[i],
+        normals=cloud.normals[i],
+        velocities=cloud.velocities[i],
+        obstacle_id=cloud.obstacle_id[i],
+        valid=nb.valid & cloud.valid[i],
+        rigid=cloud.rigid,
+        still=cloud.still,
+    )
