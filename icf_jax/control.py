@@ -280,10 +280,10 @@ def control_command(
 ) -> Command:
     """The joint velocity command of the paper's control law for the given method.
 
-    With ``index`` (a :class:`CloudIndex` of ``cloud``) each control point sees only the cloud
-    points near it (``world.neighbours``): the same forces as with every point, as long as
-    ``d_range`` (and APF's ``rho_0``) do not exceed the index's radius and no neighbour list
-    overflows (``Command.overflow``).
+    With ``index`` (a :class:`CloudIndex` built from ``cloud``, whose points it carries) each
+    control point sees only the cloud points near it (``world.neighbours``): the same forces as
+    with every point, as long as ``d_range`` (and APF's ``rho_0``) do not exceed the index's
+    radius and no neighbour list overflows (``Command.overflow``).
     """
     p = params
     kin = forward_kinematics(model, q)
@@ -303,7 +303,7 @@ def control_command(
     if index is not None:  # range culling: one candidate cloud (k, m) per control point
         nb = gather(index, points)
         overflow = jnp.sum(nb.overflow)
-        local = gather_cloud(cloud, nb)
+        local = gather_cloud(index, nb)
         field = None
         if p.method != "cf":
             field = jnp.take_along_axis(p.field, local.obstacle_id[..., None], axis=1)
@@ -324,12 +324,12 @@ def control_command(
         )
     if index is None:
         closest_cloud = cloud
-    if p.method == "apf" and index is not None:
-        apf = jax.vmap(lambda x, c: apf_force(c, x, num_obstacles, p.apf_eta, p.apf_rho_0))
-        f_ee_like = f_body = apf(points, local)
-    elif p.method == "apf":
-        apf = jax.vmap(lambda x: apf_force(cloud, x, num_obstacles, p.apf_eta, p.apf_rho_0))
-        f_ee_like = f_body = apf(points)
+    if p.method == "apf":  # per control point: its candidates, or the whole cloud
+        apf_clouds = local if index is not None else None
+        f_ee_like = f_body = jax.vmap(
+            lambda x, c: apf_force(c, x, num_obstacles, p.apf_eta, p.apf_rho_0),
+            in_axes=(0, 0 if index is not None else None),
+        )(points, apf_clouds if apf_clouds is not None else cloud)
     else:
         f_ee_like = forces.cf
         f_body = forces.cf + p.k_rep * forces.repulsive

@@ -6,6 +6,10 @@ box and a ball (cloud of N points), 1000 steps by default, recording the trace t
 run time. Writes docs/benchmarks.md (section per device platform).
 
     python scripts/bench_agents.py [--agents 1 16 64 256] [--points 250 1000] [--steps 1000]
+
+Large static clouds (``--shelf 1000 10000 100000``, ``--shelf-agents 64``): the bookshelf of
+``bench_control.py`` seen as raw points, voxel-downsampled; the agents' world holds the fixed
+cloud with and without its range-culling index, in one process.
 """
 
 from __future__ import annotations
@@ -24,8 +28,9 @@ from icf_jax.agents.rollout import initial_state
 from icf_jax.bench.report import device_description, today, update_section
 from icf_jax.control import make_params
 from icf_jax.world.cloud import CloudTemplate, cloud_template
+from icf_jax.world.downsample import default_voxel, voxel_downsample
 from icf_jax.world.primitives import Motion, Obstacle
-from icf_jax.world.scene import World
+from icf_jax.world.scene import World, with_fixed_cloud
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
 OBSTACLES = [
@@ -81,6 +86,8 @@ def main() -> None:
         "--points", type=int, nargs="+", default=[250, 1000] if on_cpu else [250, 1000, 4000]
     )
     parser.add_argument("--steps", type=int, default=1000)
+    parser.add_argument("--shelf", type=int, nargs="*", default=[1000, 10_000, 100_000])
+    parser.add_argument("--shelf-agents", type=int, default=64 if on_cpu else 4096)
     parser.add_argument("--unroll", type=int, default=1, help="lax.scan unroll")
     parser.add_argument("--no-write", action="store_true")
     args = parser.parse_args()
@@ -108,6 +115,75 @@ def main() -> None:
             )
             if not args.no_write:  # after every row, so a cut-off run keeps what it measured
                 write(rows, args.steps, device)
+    if args.shelf:
+        shelf_rows = shelf(args.shelf, args.shelf_agents, args.steps, args.unroll, fn)
+        if not args.no_write:
+            write_shelf(shelf_rows, args.shelf_agents, args.steps, device)
+
+
+def shelf(sizes, n_agents: int, steps: int, unroll: int, fn) -> list[tuple]:
+    """Agent-steps/s on the static bookshelf: all points against range culling (docstring)."""
+    from bench_control import SHELF, shelf_cloud  # scripts/ is on the path of a script run
+
+    model = ij.panda()
+    base = World(
+        model=model,
+        template=cloud_template(SHELF[:1], 0.1, capacity=512),  # unused: the cloud is fixed
+        obstacles=ij.stack_obstacles(SHELF),
+        goal_pos=jnp.array([0.5, 0.0, 0.33]),
+        goal_rot=jnp.asarray(np.array([[0, 0, 1], [0, 1, 0], [-1, 0, 0]]), jnp.float32),
+    )
+    rows = []
+    for n in sizes:
+        raw = shelf_cloud(n)
+        kept = int(voxel_downsample(raw, default_voxel(model)).valid.sum())
+        down = voxel_downsample(raw, default_voxel(model), max(1024, -(-kept // 1024) * 1024))
+        culled = with_fixed_cloud(base, down)
+        worlds = {
+            "all raw points": base.replace(cloud=raw),
+            "downsampled, all points": culled.replace(index=None),
+            "downsampled, culled": culled,
+        }
+        for label, world in worlds.items():
+            params, states = agents(world, n_agents)
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn(params, states, world, steps, unroll))
+            first = time.perf_counter() - t0
+            params, states = agents(world, n_agents, seed=1)
+            t0 = time.perf_counter()
+            _, trace = jax.block_until_ready(fn(params, states, world, steps, unroll))
+            run = time.perf_counter() - t0
+            rate = n_agents * steps / run
+            ok = bool(np.all(np.isfinite(np.asarray(trace.q))))
+            rows.append((n, kept, label, max(first - run, 0.0), run, rate, ok))
+            print(f"shelf n={n} ({kept} kept) {label}: run {run:.3f} s, {rate:,.0f} agent-steps/s")
+    return rows
+
+
+def write_shelf(rows, n_agents: int, steps: int, device: str) -> None:
+    lines = [
+        "| raw points | after downsampling | agents' cloud | compile [s] | run [s] | "
+        "agent-steps/s |",
+        "|---:|---:|---|---:|---:|---:|",
+    ]
+    lines += [
+        f"| {n} | {k} | {label} | {c:.2f} | {r:.3f} | {s:,.0f} |"
+        for n, k, label, c, r, s, _ in rows
+    ]
+    body = "\n".join(
+        [
+            f"### Predictive agents on a large static cloud, {jax.default_backend().upper()}",
+            "",
+            f"`predict_batch`: {n_agents} agents x {steps} steps on the bookshelf of "
+            "`bench_control.py` seen as raw points (`python scripts/bench_agents.py --shelf "
+            "...`); the world holds the cloud as given, voxel-downsampled, and downsampled with "
+            "its range-culling index.",
+            f"Device: {device}. Date: {today()}.",
+            "",
+            *lines,
+        ]
+    )
+    update_section(DOCS, f"agents-shelf-{jax.default_backend()}", body, "Benchmarks")
 
 
 def write(rows, steps: int, device: str) -> None:

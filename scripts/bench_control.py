@@ -8,7 +8,14 @@ limits. icf_jax runs it as one jitted call (constants closed over; low-latency s
 over points; kinematics from C MuJoCo). Compile time is reported apart. Results go to
 docs/benchmarks.md.
 
-    python scripts/bench_control.py [--sizes 250 1000 4000] [--no-write]
+Large clouds (``--large 1000 10000 100000``): raw points on a static bookshelf (a sensor's view of
+a MotionBenchMaker-like scene), timed three ways in one process: every raw point (the path
+without culling), and the public ``Controller.command`` on the voxel-downsampled cloud with its
+range-culling index, beside the bare jitted call of the same. The per-frame work (downsampling
+and the index build) is timed apart: a static scene pays it once, a camera once per frame.
+
+    python scripts/bench_control.py [--sizes 250 1000 4000] [--large 1000 10000 100000]
+        [--no-write]
 """
 
 from __future__ import annotations
@@ -26,8 +33,11 @@ import numpy as np
 import icf_jax as ij
 from icf_jax.bench.report import device_description, today, update_section
 from icf_jax.control import DEFAULTS, control_command, make_params
+from icf_jax.planners.reactive import Controller
 from icf_jax.runtime import configure_low_latency
 from icf_jax.world.cloud import PointCloud, cloud_at, cloud_template
+from icf_jax.world.downsample import default_voxel, voxel_downsample
+from icf_jax.world.neighbours import build_index, gather, robot_grid
 from icf_jax.world.primitives import Obstacle
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
@@ -57,6 +67,108 @@ def scene_cloud(n: int) -> PointCloud:
         valid=jnp.ones(n, bool),
         rigid=True,
     )
+
+
+SHELF = [
+    Obstacle("box", (0.15, 0.01, 0.4), (0.55, -0.35, 0.4)),
+    Obstacle("box", (0.15, 0.01, 0.4), (0.55, 0.35, 0.4)),
+    Obstacle("box", (0.15, 0.35, 0.01), (0.55, 0.0, 0.2)),
+    Obstacle("box", (0.15, 0.35, 0.01), (0.55, 0.0, 0.45)),
+    Obstacle("box", (0.15, 0.35, 0.01), (0.55, 0.0, 0.7)),
+    Obstacle("box", (0.01, 0.35, 0.4), (0.71, 0.0, 0.4)),
+    Obstacle("box", (0.5, 0.6, 0.01), (0.5, 0.0, -0.01)),
+]
+
+
+def shelf_cloud(n: int, seed: int = 0) -> PointCloud:
+    """n raw points spread uniformly over the shelf's surfaces (at rest), exact normals."""
+    tpl = cloud_template(SHELF, 0.004, capacity=400_000)
+    full = cloud_at(tpl, ij.stack_obstacles(SHELF), 0.0)
+    total = int(tpl.valid.sum())
+    keep = np.random.default_rng(seed).choice(total, size=n, replace=n > total)
+    return PointCloud(
+        points=full.points[keep],
+        normals=full.normals[keep],
+        velocities=jnp.zeros((n, 3), jnp.float32),
+        obstacle_id=full.obstacle_id[keep],
+        valid=jnp.ones(n, bool),
+        rigid=True,
+        still=True,
+    )
+
+
+def in_shelf(model) -> jnp.ndarray:
+    """A configuration with the hand between the shelf's two lower boards (IK; every control
+    point then has shelf points within d_range)."""
+    goal = np.array([0.5, 0.0, 0.33])
+    forward = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])  # hand z along +x
+    res = ij.solve_ik(model, goal, forward, jnp.asarray(ij.PANDA_HOME, jnp.float32))
+    return jnp.asarray(res.q, jnp.float32)
+
+
+def large_clouds(sizes, reps: int, model, goal_pos, goal_rot, dq) -> list[str]:
+    """Markdown rows of the large-cloud comparison (module docstring)."""
+    q = in_shelf(model)
+    kin = ij.forward_kinematics(model, q)
+    print(f"hand at {np.round(np.asarray(kin.ee_pos), 3).tolist()}")
+    params = make_params(model, len(SHELF), "cf-fixed")
+    field = np.random.default_rng(2).normal(size=params.field.shape)
+    params = params.replace(field=jnp.asarray(field, jnp.float32))
+    voxel = default_voxel(model)
+    spec = robot_grid(model, radius=float(params.d_range))
+    ctrl = Controller(model, params, np.asarray(goal_pos), np.asarray(goal_rot))
+    fb = jnp.float32(0)
+
+    def command(q, dq, cloud, index=None):
+        return control_command(params, model, q, dq, cloud, goal_pos, goal_rot, fb, index).dq
+
+    all_points, culled = jax.jit(command), jax.jit(command)
+    build = jax.jit(build_index, static_argnames="spec")
+    rows = []
+    for n in sizes:
+        raw = shelf_cloud(n)
+        t0 = time.perf_counter()
+        jax.block_until_ready(all_points(q, dq, raw))
+        compile_all = time.perf_counter() - t0
+        t_all, _ = median_time(lambda c: jax.block_until_ready(all_points(q, dq, c)), reps, raw)
+        kept = int(voxel_downsample(raw, voxel).valid.sum())
+        capacity = max(1024, -(-kept // 1024) * 1024)  # a sensor's fixed capacity
+        down = voxel_downsample(raw, voxel, capacity)
+        index = jax.block_until_ready(build(down, spec=spec))
+        t_down, _ = median_time(lambda c, k=capacity: voxel_downsample(c, voxel, k), 20, raw)
+        t_build, _ = median_time(lambda c: jax.block_until_ready(build(c, spec=spec)), 20, down)
+        t0 = time.perf_counter()
+        want = np.asarray(all_points(q, dq, down))
+        got = np.asarray(culled(q, dq, down, index))
+        compile_cull = time.perf_counter() - t0
+        t_bare, _ = median_time(
+            lambda c, i: jax.block_until_ready(culled(q, dq, c, i)), reps, down, index
+        )
+        seen = np.asarray(
+            jax.jit(gather)(index, jnp.concatenate([kin.ee_pos[None], kin.cp_pos])).valid.sum(-1)
+        )
+        print(f"  candidates per control point {seen.tolist()}")
+        qn, dqn = np.asarray(q, float), np.asarray(dq, float)
+        public = ctrl.command(qn, dqn, down, index=index)
+        t_pub, _ = median_time(ctrl.command, reps, qn, dqn, down, False, index)
+        diff = float(max(np.max(np.abs(got - want)), np.max(np.abs(public - want))))
+        print(
+            f"n={n}: all raw points {t_all * 1e3:.3f} ms; downsampled to {kept} "
+            f"({t_down * 1e3:.2f} ms), index {t_build * 1e3:.2f} ms; culled: public "
+            f"{t_pub * 1e3:.3f} ms, bare {t_bare * 1e3:.3f} ms; |diff| {diff:.1e}"
+        )
+        rows.append(
+            f"| {n} | {t_all * 1e3:.3f} | {kept} | {t_down * 1e3:.2f} | {t_build * 1e3:.2f} | "
+            f"{t_pub * 1e3:.3f} | {t_bare * 1e3:.3f} | {t_all / t_pub:.1f}x | "
+            f"{compile_all:.1f} / {compile_cull:.1f} | {diff:.1e} |"
+        )
+    return [
+        "| raw points | all raw points [ms] | after voxel downsampling | downsampling [ms] | "
+        "index build [ms] | culled, `Controller.command` [ms] | culled, bare jitted call [ms] "
+        "| speed-up (public) | compile all / culled [s] | max abs diff [rad/s] |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        *rows,
+    ]
 
 
 # ---- the NumPy baseline -----------------------------------------------------------------------
@@ -159,6 +271,7 @@ def median_time(fn, reps: int, *args) -> tuple[float, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[250, 1000, 4000])
+    parser.add_argument("--large", type=int, nargs="*", default=[1000, 10_000, 100_000])
     parser.add_argument("--reps", type=int, default=2000)
     parser.add_argument("--no-write", action="store_true")
     args = parser.parse_args()
@@ -235,6 +348,31 @@ def main() -> None:
     print(body)
     if not args.no_write:
         update_section(DOCS, f"control-{jax.default_backend()}", body, "Benchmarks")
+        print(f"wrote {DOCS}")
+    if not args.large:
+        return
+    large = large_clouds(args.large, max(200, args.reps // 4), model, goal_pos, goal_rot, dq)
+    body = "\n".join(
+        [
+            f"### Large clouds on {jax.default_backend().upper()}: voxel downsampling and range "
+            "culling",
+            "",
+            "Raw points at rest on a bookshelf with a floor (7 boxes), the hand between two "
+            "boards, method `cf-fixed`, 5 control points; the all-points command on every raw "
+            "point against the public "
+            "`Controller.command` on the voxel-downsampled cloud (voxel = the median collision-"
+            f"sphere radius, {default_voxel(model) * 100:.1f} cm) with its range-culling index "
+            "(`python scripts/bench_control.py --large ...`). Downsampling and the index build "
+            "are per cloud (once for a static scene, once per camera frame); the diff compares "
+            "the culled commands with the all-points command on the same downsampled cloud.",
+            f"Device: {device}. Date: {today()}.",
+            "",
+            *large,
+        ]
+    )
+    print(body)
+    if not args.no_write:
+        update_section(DOCS, f"control-large-{jax.default_backend()}", body, "Benchmarks")
         print(f"wrote {DOCS}")
 
 

@@ -108,7 +108,7 @@ def test_culled_forces_equal_all_point_forces(heuristic):
     field_obs = jnp.asarray(rng.normal(size=(5, 8, 3)))
     index = build_index(cloud, workspace_grid(np.zeros(3), 1.2, RADIUS, max_candidates=4096))
     nb = gather(index, x)
-    local = gather_cloud(cloud, nb)
+    local = gather_cloud(index, nb)
     goal = jnp.asarray([0.5, 0.0, 0.5])
     args = (0.5, RADIUS, 5.0, 50.0, 0.05, goal)
     if heuristic:

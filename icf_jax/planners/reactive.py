@@ -48,17 +48,41 @@ class Controller:
     ``command(q, dq, cloud)`` returns the joint velocity command [rad/s] for joint positions
     ``q`` and velocities ``dq`` (num_joints,) and a :class:`PointCloud`; it raises ``ValueError``
     naming the bad input (wrong shape, NaN/inf) instead of ever returning a non-finite command.
+
+    The model, the parameters and the goal are closed over by one jitted function per controller
+    (setting ``params`` recompiles), so a call passes only q, dq, the cloud and the switch.
+    A cloud is checked once, when a new cloud object arrives (one jitted pass over it; clouds are
+    immutable, so the same object needs no second look); the host-side search that names the
+    bad rows runs only when that check fails. The command's finiteness comes back with it.
     """
 
     def __init__(self, model, params: ControlParams, goal_pos, goal_rot):
         self.model = model
-        self.params = params
         self.goal_pos = _finite(goal_pos, (3,), "goal position [m]")
         goal_rot = _finite(goal_rot, (3, 3), "goal rotation")
         if not np.allclose(goal_rot @ goal_rot.T, np.eye(3), atol=1e-4):
             raise ValueError("goal rotation is not a rotation matrix (R R^T != I)")
         self.goal_rot = goal_rot
-        self._fn = jax.jit(control_command)
+        self._np_dtype = np.dtype(model.dtype)
+        self._checked_cloud: PointCloud | None = None
+        self.params = params
+
+    @property
+    def params(self) -> ControlParams:
+        return self._params
+
+    @params.setter
+    def params(self, params: ControlParams) -> None:
+        self._params = params
+        self._reach = max(float(params.d_range), float(params.apf_rho_0))
+        model, dtype = self.model, self.model.dtype
+        goal_pos, goal_rot = jnp.asarray(self.goal_pos, dtype), jnp.asarray(self.goal_rot, dtype)
+
+        def checked(q, dq, cloud, fallback, index):
+            cmd = control_command(params, model, q, dq, cloud, goal_pos, goal_rot, fallback, index)
+            return cmd.dq, jnp.any(~jnp.isfinite(cmd.dq))
+
+        self._fn = jax.jit(checked)
 
     def command(
         self, q, dq, cloud: PointCloud, fallback: bool = False, index: CloudIndex | None = None
@@ -66,45 +90,69 @@ class Controller:
         """The command; with ``index`` (``build_index(cloud, spec)`` of this same cloud, built
         when the cloud changes) each control point sees only the points near it."""
         n = self.model.num_joints
-        if index is not None:
-            if index.order.shape[0] != cloud.points.shape[0]:
-                raise ValueError(
-                    f"index of a cloud of {index.order.shape[0]} points given with a cloud of "
-                    f"{cloud.points.shape[0]}; build it from this cloud (build_index)"
-                )
-            reach = max(float(self.params.d_range), float(self.params.apf_rho_0))
-            if reach > index.spec.radius:
-                raise ValueError(
-                    f"the index radius {index.spec.radius} m is below the controller's range "
-                    f"{reach} m (d_range, apf_rho_0); build the grid with radius >= {reach}"
-                )
-        q = _finite(q, (n,), "joint positions q [rad]")
-        dq = _finite(dq, (n,), "joint velocities dq [rad/s]")
+        q = _vector(q, n, "joint positions q [rad]", self._np_dtype)
+        dq = _vector(dq, n, "joint velocities dq [rad/s]", self._np_dtype)
         cap = cloud.points.shape[0] if cloud.points.ndim == 2 else -1
         for name in ("points", "normals", "velocities"):
-            arr = np.asarray(getattr(cloud, name))
-            if arr.shape != (cap, 3):
-                raise ValueError(f"cloud {name} must have shape (n, 3), got {arr.shape}")
-            bad = ~np.all(np.isfinite(arr), axis=1) & np.asarray(cloud.valid)
-            if bad.any():
-                rows = np.flatnonzero(bad)[:10].tolist()
-                raise ValueError(f"cloud {name} contain NaN/inf at valid points {rows}")
-        dtype = self.model.dtype
-        cmd = self._fn(
-            self.params,
-            self.model,
-            jnp.asarray(q, dtype),
-            jnp.asarray(dq, dtype),
-            cloud,
-            jnp.asarray(self.goal_pos, dtype),
-            jnp.asarray(self.goal_rot, dtype),
-            jnp.asarray(float(fallback), dtype),
-            index,
-        )
-        out = np.asarray(cmd.dq, dtype=np.float64)
-        if not np.all(np.isfinite(out)):  # unreachable for finite inputs; never pass NaN on
-            raise FloatingPointError(f"non-finite command {out.tolist()} for q={q.tolist()}")
-        return out
+            shape = getattr(cloud, name).shape
+            if shape != (cap, 3):
+                raise ValueError(f"cloud {name} must have shape (n, 3), got {shape}")
+        if cloud.valid.shape != (cap,) or cloud.obstacle_id.shape != (cap,):
+            raise ValueError(
+                f"cloud valid and obstacle_id must have shape ({cap},), got "
+                f"{cloud.valid.shape} and {cloud.obstacle_id.shape}"
+            )
+        if index is not None:
+            if index.order.shape[0] != cap:
+                raise ValueError(
+                    f"index of a cloud of {index.order.shape[0]} points given with a cloud of "
+                    f"{cap}; build it from this cloud (build_index)"
+                )
+            if self._reach > index.spec.radius:
+                raise ValueError(
+                    f"the index radius {index.spec.radius} m is below the controller's range "
+                    f"{self._reach} m (d_range, apf_rho_0); build the grid with radius >= "
+                    f"{self._reach}"
+                )
+        if cloud is not self._checked_cloud:
+            flags = np.asarray(_cloud_flags(cloud))
+            if flags.any():
+                _raise_for(cloud, flags)
+            self._checked_cloud = cloud  # held, so its identity cannot be reused
+        fb = self._np_dtype.type(1.0 if fallback else 0.0)
+        out, bad = self._fn(q, dq, cloud, fb, index)
+        if bad:  # unreachable for finite inputs; never pass NaN on
+            raise FloatingPointError(f"non-finite command for q={q.tolist()}, dq={dq.tolist()}")
+        return np.asarray(out, dtype=np.float64)
+
+
+_CLOUD_FIELDS = ("points", "normals", "velocities")
+
+
+@jax.jit
+def _cloud_flags(cloud: PointCloud) -> jax.Array:
+    """Per field of ``cloud``: whether a valid point has a NaN/inf component."""
+    valid = cloud.valid[:, None]
+    return jnp.stack([jnp.any(~jnp.isfinite(getattr(cloud, f)) & valid) for f in _CLOUD_FIELDS])
+
+
+def _raise_for(cloud: PointCloud, flags: np.ndarray) -> None:
+    """The error for a flagged cloud, naming the bad field and rows (host-side search)."""
+    name = _CLOUD_FIELDS[int(np.flatnonzero(flags)[0])]
+    arr = np.asarray(getattr(cloud, name))
+    bad = ~np.all(np.isfinite(arr), axis=1) & np.asarray(cloud.valid)
+    rows = np.flatnonzero(bad)[:10].tolist()
+    raise ValueError(f"cloud {name} contain NaN/inf at valid points {rows}")
+
+
+def _vector(value, n: int, what: str, dtype: np.dtype) -> np.ndarray:
+    """``value`` as a finite float vector of length n (one line naming it otherwise)."""
+    arr = np.asarray(value, dtype=dtype)
+    if arr.shape != (n,):
+        raise ValueError(f"{what}: expected shape ({n},), got {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{what} contains NaN/inf: {np.asarray(value).tolist()}")
+    return arr
 
 
 def _finite(value, shape: tuple[int, ...], what: str) -> np.ndarray:

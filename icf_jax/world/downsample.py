@@ -17,8 +17,15 @@ import math
 import jax.numpy as jnp
 import numpy as np
 
+from ..robot.model import RobotModel
 from .cloud import PointCloud
 from .primitives import ObstacleError
+
+
+def default_voxel(model: RobotModel) -> float:
+    """The default voxel size [m]: the median radius of the robot's collision spheres (2.8 cm
+    for the Panda), so a gap left between two kept points is narrower than a typical sphere."""
+    return float(np.median(np.asarray(model.sphere_radius, dtype=np.float64)))
 
 
 def voxel_downsample(cloud: PointCloud, voxel: float, capacity: int | None = None) -> PointCloud:

@@ -6,11 +6,11 @@ A :class:`GridSpec` (static) fixes the grid: an axis-aligned box of ``dims`` cel
 :func:`build_index` sorts the cloud's valid points by cell (one sort, jittable; run it when the
 cloud changes: once for a static scene, once per sensor frame) and keeps each cell's start and
 count in the sorted order. :func:`gather` then lists, for each query point x, the points of every
-cell that intersects the ball |p - x| <= radius, packed into ``max_candidates`` slots: an
-exclusive prefix sum over the visited cells' counts and one ``searchsorted`` per slot map slots
-to (cell, rank). Every point within ``radius`` of x is in the list unless the list overflows;
-the overflow (candidates that did not fit) is returned per query, so callers count and report it
-instead of truncating silently.
+cell that intersects the ball |p - x| <= radius, packed into ``max_candidates`` slots: a prefix
+sum over the visited cells' counts and a scatter-add of per-cell offsets with a second prefix sum
+map slots to sorted positions. Every point within ``radius`` of x is in the list unless the list
+overflows; the overflow (candidates that did not fit) is returned per query, so callers count
+and report it instead of truncating silently.
 
 Points outside the box are dropped from the index. A box that contains every reachable control
 point grown by ``radius`` (:func:`workspace_grid`) loses nothing: such points are farther than
@@ -55,7 +55,7 @@ def workspace_grid(
     reach: float,
     radius: float = 0.25,
     cell: float | None = None,
-    max_candidates: int = 1024,
+    max_candidates: int = 2048,
 ) -> GridSpec:
     """A grid covering the ball of ``reach`` [m] around ``center`` (e.g. the robot base) grown by
     ``radius``; cells of ``radius / 4`` unless given (fewer candidates than larger cells, at
@@ -104,7 +104,7 @@ def reach_bound(model: RobotModel) -> float:
 
 
 def robot_grid(
-    model: RobotModel, radius: float = 0.25, cell: float | None = None, max_candidates: int = 1024
+    model: RobotModel, radius: float = 0.25, cell: float | None = None, max_candidates: int = 2048
 ) -> GridSpec:
     """:func:`workspace_grid` around the world origin for everything ``model`` can reach: the
     same grid (one compilation) for every scene of this robot."""
@@ -113,12 +113,17 @@ def robot_grid(
 
 class CloudIndex(PyTree):
     """A cloud's points sorted by grid cell: ``order`` (point indices, valid points in the box
-    first), and per cell the start in ``order`` and the count."""
+    first), per cell the start in ``order`` and the count, and the points' data in that order as
+    rows (``features``: x, y, z, normal x, y, z, obstacle id, valid; then the velocity unless the
+    cloud is ``still``), so a query gathers whole rows of one array."""
 
     order: Int[Array, " n"]
     start: Int[Array, " num_cells"]
     count: Int[Array, " num_cells"]
+    features: Float[Array, "n f"]
     spec: GridSpec = static()
+    rigid: bool = static(default=False)
+    still: bool = static(default=False)
 
 
 def _cell_coords(spec: GridSpec, x: Float[Array, "... 3"]) -> Int[Array, "... 3"]:
@@ -141,21 +146,67 @@ def build_index(cloud: PointCloud, spec: GridSpec) -> CloudIndex:
     # per-cell counts by a scatter-add, starts by their exclusive prefix sum: O(n + cells)
     count = jnp.zeros(spec.num_cells + 1, jnp.int32).at[key].add(1)[: spec.num_cells]
     start = jnp.cumsum(count) - count
-    return CloudIndex(order=order, start=start.astype(jnp.int32), count=count, spec=spec)
+    dtype = cloud.points.dtype
+    columns = [
+        cloud.points,
+        cloud.normals,
+        cloud.obstacle_id[:, None].astype(dtype),  # exact below 2**24 obstacles
+        cloud.valid[:, None].astype(dtype),
+    ]
+    if not cloud.still:
+        columns.append(cloud.velocities)
+    features = jnp.concatenate(columns, axis=1)[order]
+    return CloudIndex(
+        order=order,
+        start=start.astype(jnp.int32),
+        count=count,
+        features=features,
+        spec=spec,
+        rigid=cloud.rigid,
+        still=cloud.still,
+    )
 
 
 class Neighbours(PyTree):
-    """Candidate points of K query points: cloud indices, which slots hold a point, and how
-    many candidates did not fit the budget (0 unless the list overflowed)."""
+    """Candidate points of K query points: their positions in the index's sorted order, which
+    slots hold a point, and how many candidates did not fit the budget (0 unless the list
+    overflowed). ``index`` gives the cloud indices."""
 
-    index: Int[Array, "k m"]
+    position: Int[Array, "k m"]
     valid: Bool[Array, "k m"]
     overflow: Int[Array, " k"]
+    order: Int[Array, " n"]
+
+    @property
+    def index(self) -> Int[Array, "k m"]:
+        return self.order[self.position]
 
 
 def _column_offsets(span: int) -> np.ndarray:
     r = np.arange(span) - span // 2
     return np.stack(np.meshgrid(r, r, indexing="ij"), -1).reshape(-1, 2).astype(np.int32)
+
+
+_BLOCK = 64
+
+
+def _prefix_sum(a: Int[Array, "k m"]) -> Int[Array, "k m"]:
+    """Inclusive prefix sum over the last axis as two blocked products with triangular ones
+    (exact for integer sums below 2**24 in float32). XLA's CPU cumsum over a few thousand
+    slots costs ~4x as much (measured: 0.18 against 0.047 ms for 5 x 4096)."""
+    k, m = a.shape
+    if m % _BLOCK:
+        return jnp.cumsum(a, axis=-1)
+    nb = m // _BLOCK
+    f = a.reshape(k, nb, _BLOCK).astype(jnp.float32)
+    upper = jnp.triu(jnp.ones((_BLOCK, _BLOCK), jnp.float32))
+    hi = jax.lax.Precision.HIGHEST
+    inner = jnp.einsum("kbi,ij->kbj", f, upper, precision=hi)
+    totals = inner[..., -1]
+    before = jnp.einsum(
+        "kb,bc->kc", totals, jnp.triu(jnp.ones((nb, nb), jnp.float32)), precision=hi
+    )
+    return (inner + (before - totals)[..., None]).reshape(k, m).astype(a.dtype)
 
 
 def gather(index: CloudIndex, x: Float[Array, "k 3"]) -> Neighbours:
@@ -188,30 +239,39 @@ def gather(index: CloudIndex, x: Float[Array, "k 3"]) -> Neighbours:
     count = jnp.where(use, index.start[last] + index.count[last] - start, 0)  # (k, c)
     cum = jnp.cumsum(count, axis=-1)  # inclusive
     num = cum[:, -1]
-    slots = jnp.arange(spec.max_candidates, dtype=cum.dtype)
-    # column of each slot: the first column whose inclusive sum exceeds the slot number
-    col_of = jax.vmap(lambda c: jnp.searchsorted(c, slots, side="right", method="scan"))(cum)
-    col_of = jnp.minimum(col_of, cum.shape[-1] - 1)
-    before = jnp.take_along_axis(cum - count, col_of, axis=-1)
-    pos = jnp.take_along_axis(start, col_of, axis=-1) + slots[None] - before
+    m = spec.max_candidates
+    # Slot s of column j (first slot first[j] = cum[j] - count[j]) holds sorted position
+    # s + o[j], o[j] = start[j] - first[j]. Scatter-add the steps o[j] - o[j-1] at first[j]
+    # and a prefix sum over the slots gives every slot its column's offset (columns of zero
+    # count share their first slot with the next one; their steps telescope away).
+    first_slot = cum - count
+    offset = start - first_slot
+    step = offset - jnp.pad(offset[:, :-1], ((0, 0), (1, 0)))
+    rows = jnp.broadcast_to(jnp.arange(x.shape[0])[:, None], first_slot.shape)
+    deltas = jnp.zeros((x.shape[0], m + 1), offset.dtype)
+    deltas = deltas.at[rows, jnp.minimum(first_slot, m)].add(step)[:, :m]
+    slots = jnp.arange(m, dtype=cum.dtype)
+    pos = slots[None] + _prefix_sum(deltas)
     valid = slots[None] < num[:, None]
-    pos = jnp.where(valid, pos, 0)
+    pos = jnp.clip(jnp.where(valid, pos, 0), 0, index.order.shape[0] - 1)
     return Neighbours(
-        index=index.order[jnp.clip(pos, 0, index.order.shape[0] - 1)],
-        valid=valid,
-        overflow=jnp.maximum(num - spec.max_candidates, 0),
+        position=pos, valid=valid, overflow=jnp.maximum(num - m, 0), order=index.order
     )
 
 
-def gather_cloud(cloud: PointCloud, nb: Neighbours) -> PointCloud:
-    """The candidate points as a per-query cloud: arrays (k, m, ...) instead of (n, ...)."""
-    i = nb.index
+def gather_cloud(index: CloudIndex, nb: Neighbours) -> PointCloud:
+    """The candidate points as a per-query cloud: arrays (k, m, ...) instead of (n, ...).
+
+    One gather of whole rows of the index's features (contiguous, the fastest gather on CPU:
+    measured 0.04 ms for 5 x 2048 rows of 8 floats against 0.10 ms for the same as columns)."""
+    f = index.features[nb.position]  # (k, m, f)
+    velocities = f[..., 8:11] if not index.still else jnp.zeros_like(f[..., 0:3])
     return PointCloud(
-        points=cloud.points[i],
-        normals=cloud.normals[i],
-        velocities=cloud.velocities[i],
-        obstacle_id=cloud.obstacle_id[i],
-        valid=nb.valid & cloud.valid[i],
-        rigid=cloud.rigid,
-        still=cloud.still,
+        points=f[..., 0:3],
+        normals=f[..., 3:6],
+        velocities=velocities,
+        obstacle_id=f[..., 6].astype(jnp.int32),
+        valid=nb.valid & (f[..., 7] > 0.5),
+        rigid=index.rigid,
+        still=index.still,
     )
