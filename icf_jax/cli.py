@@ -206,7 +206,8 @@ def _run(args: argparse.Namespace) -> int:
             (
                 "agents",
                 f"{p['cycles']} cycles, {p['agents_created']} created, "
-                f"{p['agents_deleted']} deleted, {p['best_switches']} best switches",
+                f"{p['agents_deleted']} deleted (deviation), {p['agents_evicted']} evicted, "
+                f"{p['best_switches']} best switches",
             ),
             ("agent cycle [ms]", f"median {p['cycle_ms_median']:.1f}, max {p['cycle_ms_max']:.1f}"),
         ]
@@ -310,7 +311,9 @@ def _bench(args: argparse.Namespace) -> int:
         report = bench_mbm(
             args.path,
             methods=args.methods or MBM_METHODS,
-            per_family=args.per_family,
+            first=args.first if args.sample is None else None,
+            sample=args.sample,
+            seed=args.seed,
             urdf=args.urdf,
             out=args.out or "out/bench-mbm",
             budget=args.budget,
@@ -420,8 +423,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     mbm = suites.add_parser("mbm", help="MotionBenchMaker problems (folder of families)")
     mbm.add_argument("path", help="folder of problem families, e.g. ../shared/data/mbm/problems")
-    mbm.add_argument("--per-family", type=int, default=10, help="first N problems per family")
-    mbm.add_argument("--urdf", help="robot URDF (default: ../panda_mbm/panda_spherized.urdf)")
+    pick = mbm.add_mutually_exclusive_group()
+    pick.add_argument("--first", type=int, default=10, help="first N problems per family")
+    pick.add_argument("--sample", type=int, help="N problems per family drawn with --seed")
+    mbm.add_argument("--seed", type=int, default=0, help="seed of --sample")
+    mbm.add_argument(
+        "--urdf",
+        help="robot URDF (default: panda_mbm/panda_spherized.urdf beside PATH or above it)",
+    )
     for p in (table, rnd, mbm):
         p.add_argument("--methods", nargs="+", help="methods to run (default: the suite's)")
         p.add_argument("--out", help="output folder (default: out/bench-SUITE)")

@@ -191,15 +191,28 @@ def limit_command(
     q_upper: Float[Array, " n"],
     dt: Float[Array, ""],
 ) -> Float[Array, " n"]:
-    """Scale ``qd`` into the velocity limits, then stop joints that would leave their range."""
-    ratio = dq_max / jnp.maximum(jnp.abs(qd), 1e-12)
-    # explicit minimum over the joints: no reduction kernel
-    scale = reduce(jnp.minimum, (ratio[i] for i in range(qd.shape[0])), jnp.ones((), qd.dtype))
-    qd = qd * scale
+    """Scale ``qd`` into the velocity limits, then stop joints that would leave their range.
+
+    From inside the range the stop only shrinks a joint's speed, so the result is within the
+    velocity limits. A joint outside its range (a start past a limit) is sent back toward it:
+    its speed (range edge - q) / dt can exceed the limit, so the command is scaled into the
+    velocity limits a second time (a no-op from inside the range), direction kept: the robot
+    returns at legal speed, never faster."""
+    qd = _scale_into(qd, dq_max)
     q_next = q + qd * dt
     lo = jnp.where(jnp.isfinite(q_lower), q_lower, q_next)
     hi = jnp.where(jnp.isfinite(q_upper), q_upper, q_next)
-    return (jnp.clip(q_next, lo, hi) - q) / dt
+    back = (jnp.clip(q_next, lo, hi) - q) / dt
+    big = jnp.asarray(jnp.finfo(qd.dtype).max / 4, qd.dtype)  # an overflow to inf stays finite
+    return _scale_into(jnp.clip(back, -big, big), dq_max)
+
+
+def _scale_into(qd: Float[Array, " n"], dq_max: Float[Array, " n"]) -> Float[Array, " n"]:
+    """``qd`` times the largest factor <= 1 that brings every joint within ``dq_max``."""
+    ratio = dq_max / jnp.maximum(jnp.abs(qd), 1e-12)
+    # explicit minimum over the joints: no reduction kernel
+    scale = reduce(jnp.minimum, (ratio[i] for i in range(qd.shape[0])), jnp.ones((), qd.dtype))
+    return qd * scale
 
 
 def nullspace_manipulability(

@@ -81,7 +81,7 @@ def test_random_suite_never_reports_success_without_time_to_move(tmp_path):
 
 def test_mbm_suite_one_problem_per_family(tmp_path):
     problems = SHARED / "data" / "mbm" / "problems"
-    report = bench_mbm(problems, methods=("rrtconnect",), per_family=1, out=tmp_path)
+    report = bench_mbm(problems, methods=("rrtconnect",), first=1, out=tmp_path)
     families = {r["group"].split("/")[0] for r in report["rows"]}
     assert families == {"bookshelf_small_panda", "box_panda", "table_pick_panda"}
     log = RunLog(tmp_path / "runs.jsonl")
@@ -101,3 +101,31 @@ def test_cli_bench_errors(tmp_path):
     assert bad.returncode == 2 and "unknown method 'nope'" in bad.stderr
     bad = run_icf("bench", "mbm", str(tmp_path / "missing"), "--out", str(tmp_path))
     assert bad.returncode == 2 and "not a folder" in bad.stderr
+
+
+def test_problem_selection_and_urdf_lookup(tmp_path):
+    from icf_jax.bench.suite import default_mbm_urdf, select_problems
+
+    files = list(range(20))
+    assert select_problems(files, first=3) == [0, 1, 2]
+    a = select_problems(files, sample=5, seed=1)
+    assert a == select_problems(files, sample=5, seed=1) and a == sorted(a) and len(set(a)) == 5
+    assert a != select_problems(files, sample=5, seed=2)
+    assert select_problems(files) == files
+    with pytest.raises(ValueError, match="--first must be >= 1, got 0"):
+        select_problems(files, first=0)
+    with pytest.raises(ValueError, match="not both"):
+        select_problems(files, first=2, sample=2)
+    # beside the problems folder, then above it; an error naming where it looked
+    problems = tmp_path / "a" / "b" / "problems"
+    problems.mkdir(parents=True)
+    with pytest.raises(FileNotFoundError, match="looked for panda_mbm/panda_spherized.urdf"):
+        default_mbm_urdf(problems)
+    above = tmp_path / "a" / "panda_mbm" / "panda_spherized.urdf"
+    above.parent.mkdir()
+    above.write_text("<robot/>")
+    assert default_mbm_urdf(problems) == above
+    beside = problems / "panda_mbm" / "panda_spherized.urdf"
+    beside.parent.mkdir()
+    beside.write_text("<robot/>")
+    assert default_mbm_urdf(problems) == beside

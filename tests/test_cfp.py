@@ -219,3 +219,23 @@ def test_batched_agents_use_one_compilation_for_new_pools(static1):
     p2.update(state)
     assert pool_module._evaluate._cache_size() == before
     jax.block_until_ready(p2.pool.best_params(0.01).field)
+
+
+def test_counters_and_duplicates_on_eviction(static1):
+    """Deviation deletions and admission evictions are counted apart, and a newcomer is checked
+    for duplicates only against the agents that stay (not the one it replaces)."""
+    _, world = static1
+    pool = AgentPool(world, dataclasses.replace(SMALL, capacity=3))
+    for i, v in enumerate((1.0, -1.0, 0.5)):
+        assert pool.add(_agent(world, v, f"a{i}")) == i
+    pool.last = _evaluation([1.0, 2.0, 9.0])
+    pool.best = 0
+    pool.fresh.clear()
+    # a near copy of the worst agent (slot 2, which it replaces) from a better parent: admitted
+    near = _agent(world, 0.45, "near")
+    assert pool.add(Agent(near.params, "near", parent_cost=3.0)) == 2
+    # a near copy of an agent that stays is refused
+    assert pool.add(Agent(_agent(world, 0.95, "dup").params, "dup", parent_cost=0.5)) is None
+    assert (pool.evicted, pool.deleted, pool.created) == (1, 0, 4)
+    pool.remove(1)
+    assert (pool.evicted, pool.deleted) == (1, 1)

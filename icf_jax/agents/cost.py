@@ -9,7 +9,8 @@
 
 (x the end effector, clearance the judge-equivalent exact distance between the robot's spheres
 and the primitives). The first four terms and the workspace term follow public circular-field
-planners (docs/ALGORITHM section 3); joint-limit proximity and low manipulability are added for
+planners (the project's design notes, ALGORITHM.md section 3, "Predictive agents"; summarised in
+docs/planners.md, "The agent pool"); joint-limit proximity and low manipulability are added for
 a manipulator. The collision penalty falls with the time of the first collision, so that among
 predictions that all collide (an obstacle predicted at constant velocity may sweep through every
 one) the one that stays free longest wins. Weights are a pytree, so batches can vary them too.

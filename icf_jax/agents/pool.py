@@ -16,8 +16,8 @@ What the pool decides (host side, NumPy):
   from the real end effector is removed (the real robot went elsewhere); the best is kept;
 - admission: a new agent takes a free slot, or replaces the worst agent (not the best, not one
   admitted since the last evaluation) whose cost is above the cost of the agent it was derived
-  from; agents with the same gains and (nearly) the same field vectors as an existing one are
-  refused;
+  from; agents with the same gains and (nearly) the same field vectors as one that stays (any
+  agent but the one the newcomer replaces) are refused;
 - the fallback (:func:`switch_fallback`): on when no prediction is collision-free, off again as
   soon as one is feasible — collision-free and ending at the goal or at least ``progress``
   closer to it than the robot is now.
@@ -129,7 +129,8 @@ class AgentPool:
         self.last: Evaluation | None = None
         self.fresh: set[int] = set()  # slots filled since the last evaluation
         self.created = 0
-        self.deleted = 0
+        self.deleted = 0  # removed: deviation from the real robot (prune) or by hand (remove)
+        self.evicted = 0  # replaced by a newcomer on admission
         self.switches = 0
         self.best_costs: list[float] = []  # the selected agent's predicted cost, every cycle
 
@@ -138,11 +139,14 @@ class AgentPool:
     def active(self) -> np.ndarray:
         return np.array([a is not None for a in self.slots])
 
-    def _is_duplicate(self, params: ControlParams) -> bool:
-        """Same gains and field vectors within ``duplicate`` (max abs difference)."""
+    def _is_duplicate(self, params: ControlParams, leaving: int | None = None) -> bool:
+        """Same gains and field vectors within ``duplicate`` (max abs difference) as an agent
+        that stays (the agent of slot ``leaving``, which the newcomer replaces, does not)."""
         field = np.asarray(params.field)
         gains = [np.asarray(x) for x in jax.tree.leaves(params.replace(field=params.field[:0]))]
-        for a in self.slots:
+        for i, a in enumerate(self.slots):
+            if i == leaving:
+                continue
             if a is None or np.max(np.abs(np.asarray(a.params.field) - field)) >= (
                 self.config.duplicate
             ):
@@ -159,11 +163,11 @@ class AgentPool:
         field = np.asarray(agent.params.field)
         if not np.all(np.isfinite(field)):
             raise ValueError(f"agent {agent.label!r} has non-finite field vectors")
-        if self._is_duplicate(agent.params):
-            return None
         free = [i for i, a in enumerate(self.slots) if a is None]
         if free:
             slot = free[0]
+            if self._is_duplicate(agent.params):
+                return None
         else:
             cost = self.last.cost if self.last is not None else np.full(len(self.slots), np.inf)
             # never the best, nor an agent admitted since the last evaluation (its cost is not
@@ -176,7 +180,9 @@ class AgentPool:
             if not worse:
                 return None
             slot = int(worse[0])
-            self.deleted += 1
+            if self._is_duplicate(agent.params, leaving=slot):
+                return None
+            self.evicted += 1
         self.slots[slot] = agent
         self.fresh.add(slot)
         if self.last is not None:  # not evaluated yet: cannot be selected before the next cycle
@@ -301,6 +307,7 @@ def pool_summary(pool: AgentPool, cycle_ms: list[float]) -> dict:
         "cycles": len(cycle_ms),
         "agents_created": pool.created,
         "agents_deleted": pool.deleted,
+        "agents_evicted": pool.evicted,
         "best_switches": pool.switches,
         "cycle_ms_median": float(np.median(ms)),
         "cycle_ms_max": float(np.max(ms)),

@@ -2,7 +2,8 @@
 
 The randomized suite draws problems from :func:`~icf_jax.world.generator.random_scenario` with
 seeds ``seed .. seed + n - 1``; the MotionBenchMaker suite reads scene/request pairs from a folder
-of problem families (``PATH/FAMILY/sceneNNNN.yaml``), the first ``per_family`` of each, with the
+of problem families (``PATH/FAMILY/sceneNNNN.yaml``), the first ``first`` of each (or a seeded
+sample), with the
 MotionBenchMaker Panda. Each method runs once per problem (run seed 0) in lockstep mode; records
 go to ``runs.jsonl`` in the output folder as they finish (resumable). The report gives per method
 (and family) the success rate with its 95 % Wilson interval, the failure causes, and the means of
@@ -177,39 +178,77 @@ def _mbm_job(
 
 
 def default_mbm_urdf(problems: str | os.PathLike[str]) -> Path:
-    """``../panda_mbm/panda_spherized.urdf`` beside a ``.../mbm/problems`` folder."""
-    return Path(problems).resolve().parents[1] / PANDA_MBM_URDF
+    """The robot URDF for a folder of problem families: ``panda_mbm/panda_spherized.urdf`` beside
+    the folder, else in a folder above it (the shared data layout is ``data/mbm/problems`` with
+    ``data/panda_mbm``); an error that lists every place looked in if none has it."""
+    root = Path(problems).resolve()
+    looked = []
+    for folder in (root, *root.parents):
+        candidate = folder / PANDA_MBM_URDF
+        looked.append(str(candidate))
+        if candidate.exists():
+            return candidate
+    raise FileNotFoundError(
+        f"no robot URDF for {problems}: looked for {PANDA_MBM_URDF} in {len(looked)} places "
+        f"({looked[0]}, ..., {looked[-1]}); pass --urdf"
+    )
+
+
+def select_problems(
+    files: Sequence[Any], first: int | None = None, sample: int | None = None, seed: int = 0
+) -> list[Any]:
+    """The first ``first`` problems of a family, or ``sample`` of them drawn with ``seed``
+    (kept in file order), or all of them."""
+    if first is not None and sample is not None:
+        raise ValueError("give --first or --sample, not both")
+    for name, value in (("--first", first), ("--sample", sample)):
+        if value is not None and value < 1:
+            raise ValueError(f"{name} must be >= 1, got {value}")
+    if sample is not None:
+        rng = np.random.default_rng(seed)
+        keep = np.sort(rng.choice(len(files), size=min(sample, len(files)), replace=False))
+        return [files[i] for i in keep]
+    return list(files[:first]) if first is not None else list(files)
 
 
 def bench_mbm(
     path: str | os.PathLike[str],
     *,
     methods: Sequence[str] = MBM_METHODS,
-    per_family: int = 10,
+    first: int | None = 10,
+    sample: int | None = None,
+    seed: int = 0,
     urdf: str | os.PathLike[str] | None = None,
     out: str | Path = "out/bench-mbm",
     budget: float = 0.5,
     workers: int = 1,
 ) -> dict[str, Any]:
-    """Run (or resume) the MotionBenchMaker suite and write ``mbm.md``/``mbm.json``."""
+    """Run (or resume) the MotionBenchMaker suite and write ``mbm.md``/``mbm.json``: per family
+    the first ``first`` problems, or a ``sample`` drawn with ``seed`` (:func:`select_problems`).
+    Success as the robometrics evaluator judges it (position within 1 cm, no collision)."""
     from ..world.mbm import MBMError, mbm_problem_files
 
     _check_methods(methods)
-    if per_family < 1:
-        raise ValueError(f"--per-family must be >= 1, got {per_family}")
+    if sample is not None:
+        first = None
     root = Path(path)
     if not root.is_dir():
         raise MBMError(f"{root}: not a folder of MotionBenchMaker problem families")
     families = sorted(d for d in root.iterdir() if d.is_dir() and any(d.glob("scene*.yaml")))
     if not families:
         raise MBMError(f"{root}: no family folders with sceneNNNN.yaml files")
-    urdf = Path(urdf) if urdf else default_mbm_urdf(root)
+    if urdf is None:
+        try:
+            urdf = default_mbm_urdf(root)
+        except FileNotFoundError as err:
+            raise MBMError(str(err)) from None
+    urdf = Path(urdf)
     if not urdf.exists():
         raise MBMError(f"robot URDF {urdf} not found; pass --urdf")
     problems = [
         f"{fam.name}/{scene.stem}"
         for fam in families
-        for scene, _ in mbm_problem_files(fam)[:per_family]
+        for scene, _ in select_problems(mbm_problem_files(fam), first, sample, seed)
     ]
     out = Path(out)
     log = RunLog(out / "runs.jsonl")
@@ -221,10 +260,8 @@ def bench_mbm(
     records = [r for r in log.records if r["problem"] in problems and r["method"] in methods]
     rows = summarize(records, group="family")
     overall = summarize(records)
-    command = (
-        f"icf bench mbm {path} --per-family {per_family} --methods {' '.join(methods)} "
-        f"--jobs {workers}"
-    )
+    chosen = f"--sample {sample} --seed {seed}" if sample is not None else f"--first {first}"
+    command = f"icf bench mbm {path} {chosen} --methods {' '.join(methods)} --jobs {workers}"
     report = {
         **run_report(command, t0, records),
         "families": [f.name for f in families],

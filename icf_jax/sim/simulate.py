@@ -6,7 +6,9 @@ control period the host loop runs one jitted ``step`` (cloud at t, command, inte
 the result is finite, and asks the judge for the exact clearance at the new configuration and
 time. A run ends with
 
-- ``success``: end effector within 1 cm and 0.05 rad of the goal pose, no collision so far;
+- ``success``: end effector within 1 cm and the scenario's orientation tolerance (0.05 rad; none
+  for MotionBenchMaker problems, as the field's robometrics evaluator) of the goal pose, no
+  collision so far;
 - ``collision``: the judge reports a negative clearance (the step and the pair are recorded);
 - ``stalled``: in the last 3 s the end effector moved less than 1 mm and its orientation error
   changed by less than 0.002 rad, away from the goal (a local minimum, or stuck at joint limits:
@@ -48,8 +50,7 @@ from ..world.mujoco_scene import Judge
 from ..world.scenarios import Scenario
 from ..world.scene import World, build_world
 
-GOAL_POSITION_TOLERANCE = 0.01  # m
-GOAL_ROTATION_TOLERANCE = 0.05  # rad
+GOAL_POSITION_TOLERANCE = 0.01  # m (the orientation tolerance is the scenario's)
 STALL_WINDOW = 3.0  # s
 STALL_DISTANCE = 1e-3  # m
 STALL_ROTATION = 2e-3  # rad
@@ -150,6 +151,7 @@ class RunRecorder:
         self.min_cl, self.pair = start.distance, (start.robot_geom, start.obstacle)
         self.reason, self.err_pos, self.err_rot = "timeout", np.inf, np.inf
         self.stall_steps = int(round(STALL_WINDOW / dt))
+        self.rotation_tolerance = scenario.rotation_tolerance
         self.fallback_steps = 0
         self.overflow_steps = 0
 
@@ -182,7 +184,7 @@ class RunRecorder:
         self.overflow_steps += int(overflow > 0)
         self.err_pos = float(np.linalg.norm(ee - self.scenario.goal_pos))
         self.err_rot = float(rot)
-        if self.err_pos < GOAL_POSITION_TOLERANCE and self.err_rot < GOAL_ROTATION_TOLERANCE:
+        if self.err_pos < GOAL_POSITION_TOLERANCE and self.err_rot < self.rotation_tolerance:
             self.reason = "success"
             return True
         if not np.all(np.isfinite(q_new)):

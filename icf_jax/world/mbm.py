@@ -10,6 +10,7 @@ configuration. Every problem of the set uses the MotionBenchMaker Panda (``mbm_p
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from pathlib import Path
@@ -169,7 +170,7 @@ def load_mbm_problem(
 ) -> Scenario:
     """A scenario from a scene/request pair; the goal pose is FK of the goal configuration."""
     q_start, q_goal = load_request(request)
-    return make_scenario(
+    scenario = make_scenario(
         f"{Path(scene).parent.name}/{Path(scene).stem}",
         f"MotionBenchMaker problem {scene}",
         q_start,
@@ -177,6 +178,9 @@ def load_mbm_problem(
         load_scene(scene),
         robot=robot,
     )
+    # success as the robometrics evaluator judges it (cuRobo, MpiNets): position within 1 cm, no
+    # collision, no joint-limit violation; the orientation error is reported, not required
+    return dataclasses.replace(scenario, rotation_tolerance=math.inf)
 
 
 def mbm_problem_files(folder: str | os.PathLike[str]) -> list[tuple[Path, Path]]:

@@ -35,6 +35,9 @@ class Scenario:
     goal_rot: np.ndarray
     obstacles: tuple[Obstacle, ...]
     time_limit: float = 60.0
+    # the goal is reached within 1 cm and this orientation error [rad]; inf: position only (the
+    # MotionBenchMaker convention of the robometrics evaluator, orientation reported beside it)
+    rotation_tolerance: float = 0.05
 
     @property
     def is_dynamic(self) -> bool:
