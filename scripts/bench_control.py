@@ -37,7 +37,7 @@ from icf_jax.planners.reactive import Controller
 from icf_jax.runtime import configure_low_latency
 from icf_jax.world.cloud import PointCloud, cloud_at, cloud_template
 from icf_jax.world.downsample import default_voxel, voxel_downsample
-from icf_jax.world.neighbours import build_index, gather, robot_grid
+from icf_jax.world.neighbours import build_index, fitted, gather, robot_grid
 from icf_jax.world.primitives import Obstacle
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
@@ -134,9 +134,9 @@ def large_clouds(sizes, reps: int, model, goal_pos, goal_rot, dq) -> list[str]:
         kept = int(voxel_downsample(raw, voxel).valid.sum())
         capacity = max(1024, -(-kept // 1024) * 1024)  # a sensor's fixed capacity
         down = voxel_downsample(raw, voxel, capacity)
-        index = jax.block_until_ready(build(down, spec=spec))
+        index = fitted(jax.block_until_ready(build(down, spec=spec)))
         t_down, _ = median_time(lambda c, k=capacity: voxel_downsample(c, voxel, k), 20, raw)
-        t_build, _ = median_time(lambda c: jax.block_until_ready(build(c, spec=spec)), 20, down)
+        t_build, _ = median_time(lambda c: fitted(build(c, spec=spec)), 20, down)
         t0 = time.perf_counter()
         want = np.asarray(all_points(q, dq, down))
         got = np.asarray(culled(q, dq, down, index))
@@ -164,7 +164,8 @@ def large_clouds(sizes, reps: int, model, goal_pos, goal_rot, dq) -> list[str]:
         )
     return [
         "| raw points | all raw points [ms] | after voxel downsampling | downsampling [ms] | "
-        "index build [ms] | culled, `Controller.command` [ms] | culled, bare jitted call [ms] "
+        "index build and budget [ms] | culled, `Controller.command` [ms] | culled, bare jitted "
+        "call [ms] "
         "| speed-up (public) | compile all / culled [s] | max abs diff [rad/s] |",
         "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
         *rows,

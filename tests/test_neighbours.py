@@ -173,8 +173,24 @@ def test_build_world_culls_only_static_scenes():
     assert build_world(moving).index is None
     with pytest.raises(ValueError, match="range culling needs a static scene"):
         build_world(moving, cull=True)
+    index = build_world(sc, spacing=0.02).index
     grid = robot_grid(ij.panda())
-    assert build_world(sc, spacing=0.02).index.spec == grid
+    assert index.spec.replace(max_candidates=grid.max_candidates) == grid
+    assert index.spec.max_candidates % 256 == 0
+
+
+def test_fitted_budget_bounds_every_query():
+    """The fitted budget (a box-filter bound) holds any query: dense random queries near the
+    shelf never overflow it, and it is not absurdly loose."""
+    from icf_jax.world.neighbours import candidate_bound, fitted
+
+    cloud = shelf_cloud(spacing=0.03, dtype=jnp.float32)
+    index = fitted(build_index(cloud, robot_grid(ij.panda(), max_candidates=64)))
+    x = queries(np.random.default_rng(7), cloud, 3000)
+    nb = jax.vmap(lambda p: gather(index, p[None]))(jnp.asarray(x, jnp.float32))
+    seen = int(jnp.max(nb.valid.sum(-1) + nb.overflow))
+    assert int(jnp.sum(nb.overflow)) == 0
+    assert seen <= candidate_bound(index) <= 3 * seen
 
 
 def _reference_downsample(cloud: PointCloud, voxel: float) -> dict:

@@ -167,6 +167,40 @@ def build_index(cloud: PointCloud, spec: GridSpec) -> CloudIndex:
     )
 
 
+def candidate_bound(index: CloudIndex) -> int:
+    """An upper bound on the candidates of any query of ``index``: the most points in any cube
+    of span**3 cells (a query's column ranges lie in the cube around its cell; host-side, a box
+    filter of the cell counts by prefix sums). About 1.5x the most seen in practice (measured on
+    the MotionBenchMaker scenes)."""
+    spec = index.spec
+    counts = np.asarray(index.count).reshape(spec.dims)
+    half, span = spec.span // 2, spec.span
+    c = np.pad(np.pad(counts, half).cumsum(0).cumsum(1).cumsum(2), ((1, 0), (1, 0), (1, 0)))
+    nx, ny, nz = spec.dims
+    lo_x, hi_x = slice(0, nx), slice(span, span + nx)
+    lo_y, hi_y = slice(0, ny), slice(span, span + ny)
+    lo_z, hi_z = slice(0, nz), slice(span, span + nz)
+    cube = (
+        c[hi_x, hi_y, hi_z]
+        - c[lo_x, hi_y, hi_z]
+        - c[hi_x, lo_y, hi_z]
+        - c[hi_x, hi_y, lo_z]
+        + c[lo_x, lo_y, hi_z]
+        + c[lo_x, hi_y, lo_z]
+        + c[hi_x, lo_y, lo_z]
+        - c[lo_x, lo_y, lo_z]
+    )
+    return int(cube.max())
+
+
+def fitted(index: CloudIndex, multiple: int = 256) -> CloudIndex:
+    """``index`` with the candidate budget set to :func:`candidate_bound`, rounded up to
+    ``multiple`` slots (fewer distinct shapes, fewer compilations): no query can overflow it."""
+    bound = max(candidate_bound(index), 1)
+    budget = -(-bound // multiple) * multiple
+    return index.replace(spec=index.spec.replace(max_candidates=budget))
+
+
 class Neighbours(PyTree):
     """Candidate points of K query points: their positions in the index's sorted order, which
     slots hold a point, and how many candidates did not fit the budget (0 unless the list

@@ -15,7 +15,7 @@ from jaxtyping import Array, Float
 from .._pytree import PyTree
 from ..robot.model import RobotModel
 from .cloud import CloudTemplate, PointCloud, cloud_at, cloud_template, sample_surface
-from .neighbours import CloudIndex, build_index, robot_grid
+from .neighbours import CloudIndex, build_index, fitted, robot_grid
 from .primitives import ObstacleSet, stack_obstacles
 from .scenarios import Scenario
 
@@ -87,8 +87,17 @@ def build_world(
     return with_fixed_cloud(world, still)
 
 
-def with_fixed_cloud(world: World, cloud: PointCloud, radius: float = 0.25) -> World:
+def with_fixed_cloud(
+    world: World, cloud: PointCloud, radius: float = 0.25, max_candidates: int | None = None
+) -> World:
     """``world`` sensing the fixed ``cloud`` through a range-culling index of query ``radius``
-    [m] (at least the controllers' d_range): e.g. a static scene, or each new sensor frame."""
-    index = build_index(cloud, robot_grid(world.model, radius))
+    [m] (at least the controllers' d_range): e.g. a static scene, or each new sensor frame.
+
+    ``max_candidates``: the per-control-point budget; by default the cloud's own bound
+    (:func:`fitted`: no list can overflow). Give a number to keep one shape across clouds (a
+    sensor's frames); overflows are then counted (``Command.overflow``)."""
+    grid = robot_grid(world.model, radius, max_candidates=max_candidates or 2048)
+    index = build_index(cloud, grid)
+    if max_candidates is None:
+        index = fitted(index)
     return world.replace(cloud=cloud, index=index)
