@@ -83,7 +83,7 @@ def main() -> None:
         default=[1, 16, 64, 256] if on_cpu else [1, 16, 64, 256, 1024, 4096],
     )
     parser.add_argument(
-        "--points", type=int, nargs="+", default=[250, 1000] if on_cpu else [250, 1000, 4000]
+        "--points", type=int, nargs="*", default=[250, 1000] if on_cpu else [250, 1000, 4000]
     )
     parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--shelf", type=int, nargs="*", default=[1000, 10_000, 100_000])

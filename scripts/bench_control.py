@@ -305,6 +305,10 @@ def main() -> None:
         compile_s = time.perf_counter() - t0
         t_jax, p10_jax = median_time(lambda *x, fn=fn: jax.block_until_ready(fn(*x)), args.reps, *a)
 
+        ctrl = Controller(model, params, np.asarray(goal_pos), np.asarray(goal_rot))
+        qn, dqn = np.asarray(q, float), np.asarray(dq, float)
+        public = ctrl.command(qn, dqn, cloud)
+        t_pub, _ = median_time(ctrl.command, args.reps, qn, dqn, cloud)
         ref = NumpyController(mj, field, np.asarray(goal_pos), np.asarray(goal_rot), model)
         na = (
             np.asarray(q, float),
@@ -315,22 +319,24 @@ def main() -> None:
             np.asarray(cloud.obstacle_id),
         )
         expected = ref.command(*na)
-        diff = float(np.max(np.abs(got - expected)))
+        diff = float(max(np.max(np.abs(got - expected)), np.max(np.abs(public - expected))))
         t_np, _ = median_time(ref.command, max(50, args.reps // 10), *na)
-        rows.append((n, compile_s, t_jax * 1e3, p10_jax * 1e3, t_np * 1e3, diff))
+        rows.append((n, compile_s, t_pub * 1e3, t_jax * 1e3, p10_jax * 1e3, t_np * 1e3, diff))
         print(
-            f"n={n}: compile {compile_s:.2f} s, icf_jax {t_jax * 1e3:.3f} ms, "
-            f"NumPy {t_np * 1e3:.3f} ms, max |diff| {diff:.1e} rad/s"
+            f"n={n}: compile {compile_s:.2f} s, Controller.command {t_pub * 1e3:.3f} ms, bare "
+            f"jitted {t_jax * 1e3:.3f} ms, NumPy {t_np * 1e3:.3f} ms, max |diff| {diff:.1e} rad/s"
         )
 
     lines = [
-        "| cloud points | icf_jax compile [s] | icf_jax command, median [ms] | 10th percentile "
-        "[ms] | NumPy command [ms] | speed-up | max abs diff [rad/s] |",
-        "|---:|---:|---:|---:|---:|---:|---:|",
+        "| cloud points | icf_jax compile [s] | `Controller.command`, median [ms] | bare jitted "
+        "call, median [ms] | its 10th percentile [ms] | NumPy command [ms] | speed-up (public) "
+        "| max abs diff [rad/s] |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    for n, c, tj, p10, tn, diff in rows:
+    for n, c, tp, tj, p10, tn, diff in rows:
         lines.append(
-            f"| {n} | {c:.2f} | {tj:.3f} | {p10:.3f} | {tn:.3f} | {tn / tj:.1f}x | {diff:.1e} |"
+            f"| {n} | {c:.2f} | {tp:.3f} | {tj:.3f} | {p10:.3f} | {tn:.3f} | {tn / tp:.1f}x | "
+            f"{diff:.1e} |"
         )
     body = "\n".join(
         [
@@ -338,7 +344,8 @@ def main() -> None:
             "",
             "Median wall time of one real-robot control command, 5 control points, method "
             "`cf-fixed` (the reactive part of ICF), moving obstacles "
-            "(`python scripts/bench_control.py`).",
+            "(`python scripts/bench_control.py`): the public `Controller.command` (NumPy in, "
+            "validation on) beside the bare jitted call it wraps.",
             f"Device: {device}. Date: {today()}.",
             "",
             *lines,

@@ -27,7 +27,15 @@ import icf_jax as ij  # noqa: E402
 from icf_jax.robot.model import MBM_PANDA_SITES  # noqa: E402
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
-PANDA_URDF = SHARED / "data" / "panda_mbm" / "panda_spherized.urdf"
+DATA = Path(__file__).resolve().parent / "data"  # shipped: tests/data/README.md
+PANDA_URDF = DATA / "panda_mbm" / "panda_spherized.urdf"
+# every MotionBenchMaker problem where ../shared is beside the clone, else the shipped few
+SHARED_MBM = SHARED / "data" / "mbm" / "problems"
+MBM = SHARED_MBM if SHARED_MBM.is_dir() else DATA / "mbm" / "problems"
+needs_shared = pytest.mark.skipif(
+    not (SHARED / "data").is_dir(),
+    reason=f"needs the project's shared data at {SHARED / 'data'} (not part of a clone)",
+)
 
 URDF_SITES = dict(MBM_PANDA_SITES)
 
@@ -57,8 +65,6 @@ def panda_mj() -> mujoco.MjModel:
 
 @pytest.fixture(scope="session")
 def urdf_mj() -> mujoco.MjModel:
-    if not PANDA_URDF.exists():
-        pytest.skip(f"shared data not found at {PANDA_URDF}")
     return ij.load_mjmodel(PANDA_URDF, sites=URDF_SITES)
 
 

@@ -7,7 +7,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import SHARED, run_icf
+from conftest import MBM, run_icf
 
 from icf_jax.bench.runs import RunLog, failure_cause
 from icf_jax.bench.suite import bench_mbm, bench_random, wilson
@@ -80,8 +80,7 @@ def test_random_suite_never_reports_success_without_time_to_move(tmp_path):
 
 
 def test_mbm_suite_one_problem_per_family(tmp_path):
-    problems = SHARED / "data" / "mbm" / "problems"
-    report = bench_mbm(problems, methods=("rrtconnect",), first=1, out=tmp_path)
+    report = bench_mbm(MBM, methods=("rrtconnect",), first=1, out=tmp_path)
     families = {r["group"].split("/")[0] for r in report["rows"]}
     assert families == {"bookshelf_small_panda", "box_panda", "table_pick_panda"}
     log = RunLog(tmp_path / "runs.jsonl")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import PANDA_URDF, SHARED, assert_close
+from conftest import MBM, PANDA_URDF, SHARED_MBM, assert_close, needs_shared
 
 from icf_jax.robot.model import mbm_panda
 from icf_jax.world.generator import CLEARANCE, random_scenario
@@ -17,8 +17,6 @@ from icf_jax.world.mbm import (
 )
 from icf_jax.world.mujoco_scene import Judge
 from icf_jax.world.scenarios import SCENARIOS, end_effector_pose, load_scenario
-
-MBM = SHARED / "data" / "mbm" / "problems"
 
 
 @pytest.mark.parametrize("name", sorted(SCENARIOS))
@@ -71,11 +69,12 @@ def test_random_scenarios_are_seeded_and_feasible():
         assert np.linalg.norm(sc.goal_pos - end_effector_pose(sc.robot, sc.q_start)[0]) > 0.25
 
 
+@needs_shared
 def test_all_mbm_problems_load_with_collision_free_starts():
     robot = mbm_panda(PANDA_URDF)
     count = 0
     for family in ("box_panda", "table_pick_panda", "bookshelf_small_panda"):
-        for scene, request in mbm_problem_files(MBM / family):
+        for scene, request in mbm_problem_files(SHARED_MBM / family):
             problem = load_mbm_problem(scene, request, robot)
             clearance = Judge(robot, problem.obstacles).clearance(problem.q_start)
             assert not clearance.colliding, (problem.name, clearance)

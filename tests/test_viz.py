@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import needs_shared
 
 DOCS_IMG = Path(__file__).resolve().parents[1] / "docs" / "img"
 CLOUD_COLOR = np.array([30, 144, 255])
@@ -129,7 +130,10 @@ def test_viewer_in_headless_chromium(scenario, method, urdf, tmp_path):
     from selenium.webdriver.support.ui import WebDriverWait
 
     port = _free_port()
-    extra = ("--urdf", str(SHARED / "data" / "panda_mbm" / "panda.urdf")) if urdf else ()
+    meshes = SHARED / "data" / "panda_mbm" / "panda.urdf"
+    if urdf and not meshes.exists():
+        pytest.skip(f"the URDF's visual meshes need the project's shared data ({meshes})")
+    extra = ("--urdf", str(meshes)) if urdf else ()
     viz = _Viz(scenario, method, port, *extra)
     driver = None
     try:
@@ -223,6 +227,7 @@ def test_scene_helpers_draw_exact_segments():
         assert np.dot(arrows[k, 1] - arrows[k, 0], v[i]) < 0
 
 
+@needs_shared
 def test_urdf_meshes_follow_the_model_frames():
     import mujoco
     import viser
