@@ -83,6 +83,17 @@ class ControlParams(PyTree):
     k_posture: Float[Array, ""]  # nullspace gain toward q_posture (0: off) [1/s^2]
     q_posture: Float[Array, " n"]  # e.g. the global plan's last configuration [rad]
     field: Float[Array, "num_cps_total num_obstacles 3"]  # field vectors b (cp 0: end effector)
+    # Plan following (``track`` = 1; 0: off): the joints follow ``ref_path``, REF_WAYPOINTS
+    # configurations ``ref_dt`` [s] apart from time ``ref_t0`` [s] (then its last one), by a
+    # joint-space PD of gain k_track instead of the end effector's attraction to the goal; the
+    # step sets q_posture and dq_ref to the reference at its time (docs/planners.md, ICF).
+    # [1/s^2]; damping 2 sqrt(k_track) (critical); 64: stable at the agents' 0.05 s steps too
+    k_track: Float[Array, ""]
+    track: Float[Array, ""]
+    ref_t0: Float[Array, ""]
+    ref_dt: Float[Array, ""]
+    ref_path: Float[Array, "ref_waypoints n"]
+    dq_ref: Float[Array, " n"]  # the reference's joint velocity at the step's time [rad/s]
     method: str = static(default="cf")
 
 
@@ -110,7 +121,9 @@ DEFAULTS = dict(
     m_0=0.01,
     k_ns=0.0,
     k_posture=0.0,
+    k_track=64.0,
 )
+REF_WAYPOINTS = 32  # configurations in a plan-following reference (static shape)
 
 
 def make_params(
@@ -131,7 +144,18 @@ def make_params(
     field = jnp.zeros((1 + model.num_cps, max(num_obstacles, 1), 3), model.dtype).at[..., 2].set(1)
     scalars = {k: jnp.asarray(v, dtype=model.dtype) for k, v in values.items()}
     posture = jnp.zeros(model.num_joints, model.dtype)
-    return ControlParams(field=field, q_posture=posture, method=method, **scalars)
+    zero = jnp.zeros((), model.dtype)
+    return ControlParams(
+        field=field,
+        q_posture=posture,
+        track=zero,
+        ref_t0=zero,
+        ref_dt=jnp.asarray(0.1, model.dtype),
+        ref_path=jnp.zeros((REF_WAYPOINTS, model.num_joints), model.dtype),
+        dq_ref=posture,
+        method=method,
+        **scalars,
+    )
 
 
 @jax.custom_jvp
@@ -364,7 +388,9 @@ def control_command(
     f_rot = rotational_vlc_force(
         rotation_error(goal_rot, kin.ee_rot), omega, p.k_p_rot, p.k_v_rot, p.w_max
     )
-    f_ee = jnp.concatenate([f_av_ee + kv * f_vlc, f_rot])
+    follow = p.track > 0.5  # plan following: the joint PD below replaces the attraction
+    f_ee = jnp.concatenate([f_av_ee + jnp.where(follow, 0.0, kv) * f_vlc, f_rot])
+    f_ee = f_ee.at[3:].multiply(jnp.where(follow, 0.0, 1.0))
 
     pinv = damped_pinv(jac.ee, p.lambda_0, p.m_0)  # once, for the command and both nullspaces
     qdd_jla = joint_limit_acceleration(q, model.q_lower, model.q_upper, p.k_jla, p.jla_margin)
@@ -378,7 +404,12 @@ def control_command(
         lambda: p.k_posture * nullspace_posture(q, p.q_posture, jac.ee, pinv),
         lambda: jnp.zeros_like(q),
     )
+    track = p.k_track * (p.q_posture - q) + 2.0 * jnp.sqrt(p.k_track) * (p.dq_ref - dq)
+    qdd_jla = qdd_jla + jnp.where(follow, track, 0.0)
     qd = joint_command(q, jac.ee, jac.cp, twist, f_ee, f_cp, qdd_jla, p.dt, pinv)
+    # following, the joints keep their whole velocity (a joint-space double integrator), not
+    # only its task-space part J+ J dq: else the PD would act on the nullspace at first order
+    qd = qd + jnp.where(follow, dq - pinv @ twist, 0.0)
     qd = limit_command(qd, q, model.dq_max, model.q_lower, model.q_upper, p.dt)
     return Command(
         dq=qd,

@@ -140,10 +140,11 @@ def shelf(sizes, n_agents: int, steps: int, unroll: int, fn) -> list[tuple]:
         down = voxel_downsample(raw, default_voxel(model), max(1024, -(-kept // 1024) * 1024))
         culled = with_fixed_cloud(base, down)
         worlds = {
-            "all raw points": base.replace(cloud=raw),
             "downsampled, all points": culled.replace(index=None),
             "downsampled, culled": culled,
         }
+        if n <= 10_000:  # every raw point in every agent step: minutes beyond this
+            worlds = {"all raw points": base.replace(cloud=raw), **worlds}
         for label, world in worlds.items():
             params, states = agents(world, n_agents)
             t0 = time.perf_counter()

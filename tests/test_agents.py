@@ -98,3 +98,40 @@ def test_cost_terms_match_numpy():
     for k in (0, STEPS // 2, STEPS):
         q = np.asarray(traces.q[0, k], float)
         assert abs(judge.clearance(q).distance - float(traces.clearance[0, k])) < 1e-5
+
+
+def test_plan_following_reference_and_tracking():
+    """``at_reference`` interpolates the reference as NumPy does (held at its end), and a
+    plan-following controller brings the joints along a reference to its last configuration."""
+    from icf_jax.agents.rollout import at_reference, rollout
+    from icf_jax.control import REF_WAYPOINTS
+
+    from icf_jax.world.primitives import Obstacle
+    from icf_jax.world.scenarios import make_scenario
+
+    q0 = np.asarray(ij.PANDA_HOME, float)
+    far = (Obstacle("sphere", (0.1,), (2.5, 2.5, 2.5)),)  # out of reach: no forces
+    sc = make_scenario("far", "tracking", q0, q0 + 0.3, far)
+    world = build_world(sc)
+    model = world.model
+    s = np.linspace(0.0, 1.0, REF_WAYPOINTS)[:, None]
+    path = q0 + s * np.array([0.4, 0.3, -0.3, 0.4, 0.3, -0.3, 0.4])
+    params = make_params(model, world.obstacles.capacity, "cf-fixed").replace(
+        track=jnp.ones((), model.dtype),
+        ref_t0=jnp.asarray(0.5, model.dtype),
+        ref_dt=jnp.asarray(0.05, model.dtype),
+        ref_path=jnp.asarray(path, model.dtype),
+    )
+    for t in (0.0, 0.5, 0.61, 1.234, 2.049, 5.0):
+        got = at_reference(params, jnp.asarray(t, model.dtype))
+        k = np.clip((t - 0.5) / 0.05, 0, REF_WAYPOINTS - 1)
+        want = np.stack([np.interp(k, np.arange(REF_WAYPOINTS), path[:, j]) for j in range(7)])
+        assert_close(got.q_posture, want, 1e-5)
+        i = min(int(k), REF_WAYPOINTS - 2)
+        slope = (path[i + 1] - path[i]) / 0.05 if k < REF_WAYPOINTS - 1 else np.zeros(7)
+        assert_close(got.dq_ref, slope, 1e-4)
+    off = at_reference(params.replace(track=jnp.zeros((), model.dtype)), jnp.asarray(1.0))
+    assert_close(off.q_posture, params.q_posture, 0)
+    state = initial_state(model, q0)
+    final, _ = jax.jit(rollout, static_argnums=3)(params, state, world, 500)
+    assert np.max(np.abs(np.asarray(final.q) - path[-1])) < 0.01

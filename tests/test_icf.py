@@ -9,9 +9,10 @@ from conftest import run_icf
 import icf_jax as ij
 from icf_jax.agents.pool import PoolConfig
 from icf_jax.agents.rollout import initial_state
+from icf_jax.global_planning.timing import time_path
 from icf_jax.planners.icf import ICFPlanner
 from icf_jax.planners.registry import make_planner
-from icf_jax.sim.open_loop import simulate_global, time_path
+from icf_jax.sim.open_loop import simulate_global
 from icf_jax.sim.simulate import simulate
 from icf_jax.world.scene import build_world
 

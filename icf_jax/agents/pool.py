@@ -276,13 +276,16 @@ class AgentPool:
         self.best_costs.append(float(ev.cost[self.best]))
         return self.best
 
-    def best_params(self, dt: float) -> ControlParams:
-        """The best agent's parameters for the real robot's control period ``dt``."""
+    def best_params(self, dt: float, t: float = 0.0) -> ControlParams:
+        """The best agent's parameters for the real robot's control period ``dt``, predicted
+        from real time ``t`` [s] (a plan-following reference starts there: agents' time starts
+        at 0)."""
         agent = None if self.best is None else self.slots[self.best]
         if agent is None:
             raise RuntimeError("no best agent selected yet")
         params = agent.params
-        return params.replace(dt=jnp.asarray(dt, params.dt.dtype))
+        dtype = params.dt.dtype
+        return params.replace(dt=jnp.asarray(dt, dtype), ref_t0=jnp.asarray(t, dtype))
 
 
 def switch_fallback(

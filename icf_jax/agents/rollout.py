@@ -43,6 +43,7 @@ def step_with_command(
     params: ControlParams, state: RobotState, world: World
 ) -> tuple[RobotState, Command]:
     """One control period: sense the cloud at t, command, integrate; also the command."""
+    params = at_reference(params, state.t)
     cloud = scene_cloud(world, state.t)
     cmd = control_command(
         params,
@@ -57,6 +58,20 @@ def step_with_command(
     )
     new = state.replace(q=state.q + cmd.dq * params.dt, dq=cmd.dq, t=state.t + params.dt)
     return new, cmd
+
+
+def at_reference(params: ControlParams, t: Float[Array, ""]) -> ControlParams:
+    """``params`` with q_posture and dq_ref set to the plan-following reference at time ``t``
+    (linear between waypoints, held at the last); unchanged unless ``params.track`` is on."""
+    num = params.ref_path.shape[0]
+    s = jnp.clip((t - params.ref_t0) / params.ref_dt, 0.0, num - 1.0)
+    i = jnp.minimum(jnp.floor(s).astype(jnp.int32), num - 2)
+    a, b = params.ref_path[i], params.ref_path[i + 1]
+    f = s - i
+    follow = params.track > 0.5
+    q_ref = jnp.where(follow, a + f * (b - a), params.q_posture)
+    dq_ref = jnp.where(follow & (s < num - 1.0), (b - a) / params.ref_dt, 0.0)
+    return params.replace(q_posture=q_ref, dq_ref=dq_ref)
 
 
 def step(params: ControlParams, state: RobotState, world: World) -> RobotState:

@@ -45,10 +45,11 @@ from ..agents.pool import (
     pool_summary,
 )
 from ..agents.rollout import RobotState
-from ..control import AGENT_JLA_MARGIN, ControlParams, make_params
+from ..control import AGENT_JLA_MARGIN, DEFAULTS, REF_WAYPOINTS, ControlParams, make_params
 from ..fields.heuristics import HEURISTICS
 from ..global_planning.extraction import Extraction, extract_field_vectors
 from ..global_planning.ompl_plan import PlanRequest, PlanResponse, obstacles_at
+from ..global_planning.timing import time_path
 from ..global_planning.worker import PlannerWorker
 from ..robot.kinematics import forward_kinematics
 from ..world.scenarios import Scenario
@@ -57,6 +58,16 @@ from .cfp import EncounterSpawner, heuristic_field_sets
 from .planner import Decision, Refiner, agent_decision
 
 ROOT_HEURISTICS = ("goal", "goal_line", "random", "random")
+# Plan-following agents (beyond the paper, docs/planners.md): the joints follow the latest plan,
+# timed at REF_SPEED [m/s] of the end effector and REF_JOINT_SPEED x the joint limits, by a joint
+# PD, with the plan's field vectors B_A1 on top; one with the base gains, one with half k_cf.
+FOLLOWERS: tuple[tuple[str, dict[str, float]], ...] = (
+    ("follow", {}),
+    ("follow-weak", {"k_cf": 0.5}),
+)
+REF_DT = 0.1  # s between reference configurations
+REF_SPEED = 0.8 * DEFAULTS["v_max"]
+REF_JOINT_SPEED = 0.5
 # CFP's creation on encounter, with CFP's heuristics (random twice), at most 2 encounters a cycle
 SPAWN_HEURISTICS = tuple(h for h in HEURISTICS if h != "random") + ("random", "random")
 
@@ -107,8 +118,8 @@ class ICFPlanner:
             )
         self.name = f"icf-{global_planner}"
         self.world, self.scenario = world, scenario
-        # 4 heuristic agents + 4 parameter sets x 3 field sets of the latest plan
-        self.pool = AgentPool(world, config or PoolConfig(capacity=16))
+        # 4 heuristic agents + 4 parameter sets x 3 field sets of the latest plan + its followers
+        self.pool = AgentPool(world, config or PoolConfig(capacity=16 + len(FOLLOWERS)))
         self.config = self.pool.config
         self.period = self.config.period
         self.global_planner = global_planner
@@ -149,6 +160,8 @@ class ICFPlanner:
         self.default_field = self.base.field
         self.latest: Extraction | None = None  # for visualisation
         self.latest_path: np.ndarray | None = None
+        self.reference: np.ndarray | None = None  # the latest plan timed at REF_DT
+        self.ref_index = 0  # progress of the robot along it (closest sample so far)
 
     # -- the global planner ---------------------------------------------------------------------
     def _request(self, state: RobotState, budget: float | None = None) -> None:
@@ -218,6 +231,51 @@ class ICFPlanner:
                     parent_cost=-np.inf,  # new global information replaces the worst agents
                 )
                 self.pool.add(agent)
+        if not FOLLOWERS:
+            return
+        self._time_reference(response.path)
+        for label, scale in FOLLOWERS:
+            params = _derive(base, scale, {}).replace(
+                field=jnp.asarray(b_a1, base.field.dtype),
+                track=jnp.ones((), base.dt.dtype),
+                ref_dt=jnp.asarray(REF_DT, base.dt.dtype),
+                ref_path=self._anchored(np.asarray(response.path[0])),
+            )
+            agent = Agent(params, f"plan{self.requests}:{label}:B_A1", parent_cost=-np.inf)
+            self.pool.add(agent)
+
+    # -- plan following -------------------------------------------------------------------------
+    def _time_reference(self, path: np.ndarray) -> None:
+        """The latest plan as configurations REF_DT apart, at the agents' speed limits."""
+        model = self.world.model
+        ee = np.asarray(_fk_ee(model, jnp.asarray(path, model.dtype)), dtype=np.float64)
+        dq_max = np.asarray(model.dq_max, dtype=np.float64) * REF_JOINT_SPEED
+        self.reference = time_path(np.asarray(path), ee, dq_max, REF_SPEED, REF_DT)
+        self.ref_index = 0
+
+    def _anchored(self, q: np.ndarray) -> jax.Array:
+        """REF_WAYPOINTS samples of the reference from the one closest to ``q`` (searched from
+        a little behind the progress so far, so a robot that falls back is caught up), padded
+        with the plan's last configuration."""
+        ref = self.reference
+        assert ref is not None
+        start = max(self.ref_index - 2, 0)
+        near = start + int(np.argmin(np.linalg.norm(ref[start:] - np.asarray(q), axis=1)))
+        self.ref_index = near
+        window = ref[near : near + REF_WAYPOINTS]
+        pad = np.repeat(ref[-1:], REF_WAYPOINTS - len(window), axis=0)
+        return jnp.asarray(np.concatenate([window, pad]), self.world.model.dtype)
+
+    def _follow_from(self, state: RobotState) -> None:
+        """Re-anchor every plan-following agent's reference at the real state (each cycle)."""
+        if self.reference is None:
+            return
+        path = None
+        for i, agent in enumerate(self.pool.slots):
+            if agent is not None and float(agent.params.track) > 0.5:
+                path = self._anchored(np.asarray(state.q)) if path is None else path
+                params = agent.params.replace(ref_path=path)
+                self.pool.replace(i, dataclasses.replace(agent, params=params))
 
     def _plan_step(self, state: RobotState) -> None:
         assert self.worker is not None
@@ -267,6 +325,7 @@ class ICFPlanner:
         t0 = time.perf_counter()
         pool = self.pool
         self._plan_step(state)
+        self._follow_from(state)
         pool.prune(np.asarray(state.q), float(state.t))
         ev = pool.evaluate(state)
         decision = agent_decision(pool, ev, state, self.fallback, self.real_dt)
@@ -301,3 +360,9 @@ def _derive(params: ControlParams, scale: dict[str, float], absolute: dict[str, 
     values = {k: getattr(params, k) * v for k, v in scale.items()}
     values.update({k: jnp.asarray(v, params.dt.dtype) for k, v in absolute.items()})
     return params.replace(**values)
+
+
+@jax.jit
+def _fk_ee(model, path):
+    """End-effector positions of a joint path (k, n)."""
+    return jax.vmap(lambda q: forward_kinematics(model, q).ee_pos)(path)

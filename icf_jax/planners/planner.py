@@ -75,7 +75,7 @@ def agent_decision(
     slot = pool.slots[best]
     assert slot is not None
     return Decision(
-        pool.best_params(real_dt),
+        pool.best_params(real_dt, float(state.t)),
         switch_fallback(fallback, ev, now, pool.config),
         info={
             "best": best,

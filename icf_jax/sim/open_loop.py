@@ -16,26 +16,13 @@ import numpy as np
 
 from ..control import DEFAULTS
 from ..global_planning.ompl_plan import PLANNERS, PlanRequest, plan
+from ..global_planning.timing import time_path
 from ..robot.kinematics import forward_kinematics
 from ..robot.so3 import rotation_error
 from ..trajopt.plan import TRAJOPT, plan_trajopt
 from ..world.scenarios import Scenario
-from .simulate import RunRecorder, RunResult, build_world
-
-
-def time_path(
-    path: np.ndarray, ee: np.ndarray, dq_max: np.ndarray, v_max: float, dt: float
-) -> np.ndarray:
-    """Joint positions at every control period along ``path`` (k, n) with end-effector
-    positions ``ee`` (k, 3); ends exactly at the last state."""
-    seg_t = np.maximum(
-        np.linalg.norm(np.diff(ee, axis=0), axis=1) / v_max,
-        np.max(np.abs(np.diff(path, axis=0)) / dq_max, axis=1),
-    )
-    times = np.concatenate([[0.0], np.cumsum(seg_t)])
-    samples = np.arange(0.0, times[-1], dt)
-    out = np.stack([np.interp(samples, times, path[:, i]) for i in range(path.shape[1])], 1)
-    return np.concatenate([out, path[-1:]])
+from ..world.scene import build_world
+from .simulate import RunRecorder, RunResult
 
 
 def simulate_global(
