@@ -5,6 +5,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from conftest import assert_close
 
 import icf_jax as ij
@@ -100,12 +101,12 @@ def test_cost_terms_match_numpy():
         assert abs(judge.clearance(q).distance - float(traces.clearance[0, k])) < 1e-5
 
 
+@pytest.mark.slow
 def test_plan_following_reference_and_tracking():
     """``at_reference`` interpolates the reference as NumPy does (held at its end), and a
     plan-following controller brings the joints along a reference to its last configuration."""
     from icf_jax.agents.rollout import at_reference, rollout
     from icf_jax.control import REF_WAYPOINTS
-
     from icf_jax.world.primitives import Obstacle
     from icf_jax.world.scenarios import make_scenario
 

@@ -30,6 +30,7 @@ def test_failure_causes():
     assert failure_cause({**base, "reason": "timeout", "planner": icf}) == "no global plan"
 
 
+@pytest.mark.slow
 def test_table_small(tmp_path):
     report = bench_table(
         tmp_path, methods=("apf", "stomp"), scenarios=("static1",), successes=2, max_attempts=3
@@ -69,6 +70,7 @@ def test_table_small(tmp_path):
     assert again["rows"] == report["rows"]
 
 
+@pytest.mark.slow
 def test_random_suite_never_reports_success_without_time_to_move(tmp_path):
     # 0.3 s is too short to reach any generated goal (>= 0.3 m away at <= 0.25 m/s)
     report = bench_random(2, seed=5, methods=("apf",), out=tmp_path, time_limit=0.3)
@@ -79,6 +81,7 @@ def test_random_suite_never_reports_success_without_time_to_move(tmp_path):
     assert "| apf | 2 | 0.0 % |" in (tmp_path / "random.md").read_text()
 
 
+@pytest.mark.slow
 def test_mbm_suite_one_problem_per_family(tmp_path):
     report = bench_mbm(MBM, methods=("rrtconnect",), first=1, out=tmp_path)
     families = {r["group"].split("/")[0] for r in report["rows"]}
@@ -93,6 +96,7 @@ def test_mbm_suite_one_problem_per_family(tmp_path):
     assert report["overall"][0]["successes"] == sum(r["success"] for r in log.records)
 
 
+@pytest.mark.slow
 def test_cli_bench_errors(tmp_path):
     bad = run_icf("bench", "random", "--n", "0", "--out", str(tmp_path))
     assert bad.returncode == 2 and "--n must be >= 1, got 0" in bad.stderr

@@ -117,6 +117,7 @@ def _short(sc, seconds):
     return dataclasses.replace(sc, time_limit=seconds)
 
 
+@pytest.mark.slow
 def test_lockstep_is_deterministic_and_fallback_is_recorded(static1):
     sc, world = static1
     runs = []
@@ -159,6 +160,7 @@ class _SlowPlanner(FixedPlanner):
         return Decision(self.params)
 
 
+@pytest.mark.slow
 def test_realtime_loop_never_waits_for_the_planner(static1):
     sc, world = static1
     params = make_planner("cf", world, sc).params  # type: ignore[attr-defined]
@@ -179,6 +181,7 @@ def test_realtime_loop_never_waits_for_the_planner(static1):
     assert_close(res.q[-1], lock.q[-1], 1e-5)
 
 
+@pytest.mark.slow
 def test_realtime_cfp_runs_and_counts_misses(static1):
     sc, world = static1
     res = simulate(
@@ -188,6 +191,7 @@ def test_realtime_cfp_runs_and_counts_misses(static1):
     assert 0 <= res.deadline_misses <= res.steps  # type: ignore[operator]
 
 
+@pytest.mark.slow
 def test_cfp_reaches_the_goal_in_static1(static1):
     sc, world = static1
     res = simulate(sc, planner=CFPPlanner(world), world=world)

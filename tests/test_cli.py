@@ -6,6 +6,7 @@ import pytest
 from conftest import run_icf
 
 
+@pytest.mark.slow
 def test_demo_prints_home_pose_and_timing():
     result = run_icf("demo", "--batch", "8")
     assert result.returncode == 0, result.stderr
@@ -21,6 +22,7 @@ def test_demo_prints_home_pose_and_timing():
         (("demo", "--batch", "0"), "--batch must be >= 1, got 0"),
     ],
 )
+@pytest.mark.slow
 def test_bad_input_gives_message_and_exit_code(args, message):
     result = run_icf(*args)
     assert result.returncode == 2

@@ -60,6 +60,7 @@ def test_plan_agents_carry_the_extracted_field_vectors(static1):
         planner.close()
 
 
+@pytest.mark.slow
 def test_icf_reaches_the_goal_in_static1(static1):
     sc, world = static1
     res = simulate(sc, planner=make_planner("icf-rrtconnect", world, sc), world=world)
@@ -68,6 +69,7 @@ def test_icf_reaches_the_goal_in_static1(static1):
     assert res.planner["plan_requests"] >= 2  # re-planning every second of robot time
 
 
+@pytest.mark.slow
 def test_global_planners_alone(static1):
     sc, _ = static1
     res = simulate_global(sc, "rrtconnect", time_budget=2.0)
@@ -100,6 +102,7 @@ def test_bad_icf_settings_are_rejected(static1):
         ICFPlanner(world, sc, "astar")
 
 
+@pytest.mark.slow
 def test_icf_run_with_a_global_planner_alone(tmp_path):
     import json
 

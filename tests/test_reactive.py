@@ -136,6 +136,7 @@ def test_singular_pose_and_degenerate_cloud_give_finite_command_and_gradient():
         assert np.all(np.isfinite(np.asarray(jax.jacfwd(cmd)(q))))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["cf", "apf"])
 def test_reactive_methods_solve_static1(method):
     result = simulate(ij.load_scenario("static1"), method)
@@ -148,6 +149,7 @@ def test_reactive_methods_solve_static1(method):
     assert np.min(np.linalg.norm(result.ee_pos - ball, axis=1)) > 0.12
 
 
+@pytest.mark.slow
 def test_static2_defeats_a_reactive_method_and_says_how():
     result = simulate(ij.load_scenario("static2"), "apf")
     assert not result.success
@@ -183,6 +185,7 @@ def test_controller_rejects_bad_input_and_never_returns_nan():
         make_params(world.model, 1, "cf", k_cf=-1.0)
 
 
+@pytest.mark.slow
 def test_icf_run_writes_result_and_reports(tmp_path):
     out = tmp_path / "run"
     result = run_icf("run", "static1", "--method", "apf", "--out", str(out), "--quiet")
@@ -206,6 +209,7 @@ def test_icf_run_writes_result_and_reports(tmp_path):
         (("run", "static1", "--set", "dt=-1"), "must be finite and >= 0"),
     ],
 )
+@pytest.mark.slow
 def test_icf_run_bad_input(args, message):
     result = run_icf(*args, "--quiet")
     assert result.returncode == 2, result.stdout + result.stderr

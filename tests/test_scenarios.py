@@ -54,6 +54,7 @@ def test_unknown_scenario_is_named():
         load_scenario("static9")
 
 
+@pytest.mark.slow
 def test_random_scenarios_are_seeded_and_feasible():
     a = random_scenario(11, time_limit=5.0)
     b = random_scenario(11, time_limit=5.0)

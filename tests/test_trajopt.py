@@ -84,6 +84,7 @@ def test_cost_gradient_matches_finite_differences(static2):
         np.testing.assert_allclose(float(jnp.sum(grad * v)), float(fd), rtol=1e-5, atol=1e-6)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["stomp", "chomp"])
 def test_plan_is_collision_free_by_the_judge(method):
     sc = load_scenario("static2")
@@ -116,6 +117,7 @@ def test_plan_rejects_an_invalid_goal():
         plan_trajopt(sc.robot, obstacles, sc.q_start, sc.q_goal, "chompp")
 
 
+@pytest.mark.slow
 def test_stomp_executed_open_loop_reaches_the_goal():
     res = simulate_global(load_scenario("static1"), "stomp", time_budget=2.0, seed=0)
     assert res.success, res.reason

@@ -123,6 +123,7 @@ def _screenshot(driver, name: str, tmp_path: Path) -> np.ndarray:
 @pytest.mark.parametrize(
     ("scenario", "method", "urdf"), [("static2", "icf-prm", True), ("dynamic2", "cfp", False)]
 )
+@pytest.mark.slow
 def test_viewer_in_headless_chromium(scenario, method, urdf, tmp_path):
     from conftest import SHARED
     from selenium.webdriver.common.by import By
@@ -173,6 +174,7 @@ def _decode(raw: bytes) -> tuple[list[dict], list[int]]:
     return payload["messages"], list(payload["binaryBufferLengths"])
 
 
+@pytest.mark.slow
 def test_agent_paths_are_updated_over_the_websocket():
     import viser
     from websockets.sync.client import connect
@@ -263,6 +265,7 @@ def test_urdf_meshes_follow_the_model_frames():
         load_urdf_meshes("nope.urdf")
 
 
+@pytest.mark.slow
 def test_replay_shows_the_recorded_state(tmp_path):
     from icf_jax.global_planning.validity import SphereValidity
     from icf_jax.planners.registry import make_planner

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import re
 
 import jax
 import jax.numpy as jnp
@@ -133,6 +134,7 @@ class AgentPool:
         self.evicted = 0  # replaced by a newcomer on admission
         self.switches = 0
         self.best_costs: list[float] = []  # the selected agent's predicted cost, every cycle
+        self.selected: dict[str, int] = {}  # cycles each kind of agent was the selected one
 
     # -- membership ---------------------------------------------------------------------------
     @property
@@ -274,6 +276,10 @@ class AgentPool:
             self.switches += 1
         assert self.best is not None
         self.best_costs.append(float(ev.cost[self.best]))
+        chosen = self.slots[self.best]
+        if chosen is not None:  # which kind of agent drives the robot, cycle by cycle
+            kind = re.sub(r"^plan\d+:", "plan:", chosen.label)
+            self.selected[kind] = self.selected.get(kind, 0) + 1
         return self.best
 
     def best_params(self, dt: float, t: float = 0.0) -> ControlParams:
@@ -311,6 +317,8 @@ def pool_summary(pool: AgentPool, cycle_ms: list[float]) -> dict:
         "agents_created": pool.created,
         "agents_deleted": pool.deleted,
         "agents_evicted": pool.evicted,
+        # the five kinds of agent selected most often, with their cycle counts
+        "selected": dict(sorted(pool.selected.items(), key=lambda kv: -kv[1])[:5]),
         "best_switches": pool.switches,
         "cycle_ms_median": float(np.median(ms)),
         "cycle_ms_max": float(np.max(ms)),

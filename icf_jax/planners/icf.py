@@ -60,10 +60,10 @@ from .planner import Decision, Refiner, agent_decision
 ROOT_HEURISTICS = ("goal", "goal_line", "random", "random")
 # Plan-following agents (beyond the paper, docs/planners.md): the joints follow the latest plan,
 # timed at REF_SPEED [m/s] of the end effector and REF_JOINT_SPEED x the joint limits, by a joint
-# PD, with the plan's field vectors B_A1 on top; one with the base gains, one with half k_cf.
+# PD, with the plan's field vectors B_A1 on top (base gains), and one with no fields at all.
 FOLLOWERS: tuple[tuple[str, dict[str, float]], ...] = (
     ("follow", {}),
-    ("follow-weak", {"k_cf": 0.5}),
+    ("follow-pure", {"k_cf": 0.0, "k_rep": 0.0}),  # the plan alone: the cost judges it
 )
 REF_DT = 0.1  # s between reference configurations
 REF_SPEED = 0.8 * DEFAULTS["v_max"]
