@@ -35,6 +35,7 @@ def _agents(world, q_start, n, seed):
     return stack_agents(params), stack_agents([state] * n)
 
 
+@pytest.mark.slow
 def test_batch_equals_single_rollouts_and_does_not_recompile():
     sc = ij.load_scenario("dynamic2")
     world = snapshot_world(build_world(sc), jnp.float32(0.5))
@@ -72,6 +73,7 @@ def test_snapshot_moves_obstacles_on_at_their_current_velocity():
     assert_close(vel_snap, vel_then, 1e-6)
 
 
+@pytest.mark.slow
 def test_cost_terms_match_numpy():
     sc = ij.load_scenario("static1")
     world = build_world(sc)

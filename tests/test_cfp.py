@@ -94,6 +94,7 @@ def test_pool_config_rejects_bad_values():
         PoolConfig(agent_dt=float("nan"))
 
 
+@pytest.mark.slow
 def test_nullspace_term_keeps_end_effector_and_raises_manipulability(static1):
     _, world = static1
     model = ij.panda(dtype=jnp.float64)

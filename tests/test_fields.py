@@ -343,6 +343,7 @@ def _two_ball_cloud():
 @pytest.mark.parametrize(
     "heuristic", ["goal", "obstacle", "goal_obstacle", "velocity", "goal_line"]
 )
+@pytest.mark.slow
 def test_field_vector_heuristics_make_the_current_follow_their_direction(heuristic):
     from icf_jax.fields.heuristics import field_vectors
 

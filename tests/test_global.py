@@ -89,6 +89,7 @@ def test_degenerate_cases():
     assert v1 and not v2 and np.all(b2 == 0)
 
 
+@pytest.mark.slow
 def test_extraction_of_a_real_plan_matches_numpy():
     sc = ij.load_scenario("static1")
     res = plan(PlanRequest(sc.robot, sc.obstacles, tuple(sc.q_start), tuple(sc.q_goal), "prm"))

@@ -23,10 +23,11 @@ def static1():
     return sc, build_world(sc)
 
 
+@pytest.mark.slow
 def test_plan_agents_carry_the_extracted_field_vectors(static1):
     sc, world = static1
     planner = ICFPlanner(
-        world, sc, "rrtconnect", config=PoolConfig(capacity=16, horizon=16), spawn_per_cycle=0
+        world, sc, "rrtconnect", config=PoolConfig(capacity=18, horizon=16), spawn_per_cycle=0
     )  # the plan's agents alone (creation on encounters: CFP's, tested there)
     try:
         planner.start(initial_state(world.model, sc.q_start))
@@ -36,8 +37,15 @@ def test_plan_agents_carry_the_extracted_field_vectors(static1):
         heuristic = [k for k in agents if not k.startswith("plan")]
         assert heuristic == ["goal0", "goal_line1", "random2", "random3"]
         # 4 heuristic agents + 4 parameter sets x 3 field sets, less (P_best, B_best): before any
-        # evaluation P_best is the goal-heuristic agent, which took the plan's posture itself
-        assert len(agents) == 15 and "plan1:best:B_best" not in agents
+        # evaluation P_best is the goal-heuristic agent, which took the plan's posture itself;
+        # and the two plan followers, whose reference starts at the plan's first configuration
+        assert len(agents) == 17 and "plan1:best:B_best" not in agents
+        for label in ("plan1:follow:B_A1", "plan1:follow-pure:B_A1"):
+            follower = agents.pop(label).params
+            assert float(follower.track) == 1.0
+            np.testing.assert_allclose(follower.ref_path[0], path[0], atol=1e-5)
+            np.testing.assert_allclose(follower.ref_path[-1], path[-1], atol=1e-5)
+        assert float(follower.k_cf) == 0.0 and float(follower.k_rep) == 0.0  # the pure one
         goal_agent = agents.pop("goal0").params
         np.testing.assert_allclose(goal_agent.q_posture, path[-1], atol=1e-6)
         goal = goal_agent.field  # B_best before the first plan: the goal heuristic

@@ -110,6 +110,7 @@ def test_matches_mujoco(mj_and_reference, dtype, tol):
     assert_close(sphere_jac, ref["J_sphere"], tol)
 
 
+@pytest.mark.slow
 def test_matches_mjx(panda_mj):
     from mujoco import mjx
 

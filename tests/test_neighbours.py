@@ -86,6 +86,7 @@ def test_candidates_hold_every_point_in_range(cell):
     assert not np.asarray(nb.valid[-1]).any()
 
 
+@pytest.mark.slow
 def test_overflow_is_counted_not_hidden():
     cloud = shelf_cloud()
     big = workspace_grid(np.zeros(3), 1.2, RADIUS, max_candidates=8192)
@@ -179,6 +180,7 @@ def test_build_world_culls_only_static_scenes():
     assert index.spec.max_candidates % 256 == 0
 
 
+@pytest.mark.slow
 def test_fitted_budget_bounds_every_query():
     """The fitted budget (a box-filter bound) holds any query: dense random queries near the
     shelf never overflow it, and it is not absurdly loose."""

@@ -112,6 +112,7 @@ def test_limit_command_respects_velocity_and_position_limits():
     assert_close(out, [0.1, -0.5], 1e-9)  # joint 0 stops at its upper limit
 
 
+@pytest.mark.slow
 def test_singular_pose_and_degenerate_cloud_give_finite_command_and_gradient():
     sc = ij.load_scenario("static1")
     world = build_world(sc)

@@ -38,6 +38,7 @@ def small():
     return sc, world, params, initial_state(model, sc.q_start)
 
 
+@pytest.mark.slow
 def test_smooth_cost_is_the_exact_cost_in_the_limit(small):
     _, world, params, state = small
     weights = default_cost_weights(jnp.float64)
@@ -57,6 +58,7 @@ def test_smooth_cost_is_the_exact_cost_in_the_limit(small):
     )
 
 
+@pytest.mark.slow
 def test_rollout_cost_gradient_matches_finite_differences(small):
     _, world, params, state = small
     weights = default_cost_weights(jnp.float64)
@@ -77,6 +79,7 @@ def test_rollout_cost_gradient_matches_finite_differences(small):
         np.testing.assert_allclose(float(jnp.sum(grad * v)), float(fd), rtol=1e-4, atol=1e-8)
 
 
+@pytest.mark.slow
 def test_refiner_adds_an_agent_that_the_pool_finds_cheaper():
     from icf_jax.agents.pool import Agent, AgentPool, PoolConfig
     from icf_jax.planners.planner import Refiner

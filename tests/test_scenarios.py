@@ -70,6 +70,7 @@ def test_random_scenarios_are_seeded_and_feasible():
         assert np.linalg.norm(sc.goal_pos - end_effector_pose(sc.robot, sc.q_start)[0]) > 0.25
 
 
+@pytest.mark.slow
 @needs_shared
 def test_all_mbm_problems_load_with_collision_free_starts():
     robot = mbm_panda(PANDA_URDF)

@@ -25,3 +25,18 @@ def test_tool_passes(args):
         [sys.executable, "-m", *args], cwd=ROOT, capture_output=True, text=True, check=False
     )
     assert result.returncode == 0, result.stdout + result.stderr
+
+
+def test_docs_named_in_the_code_exist():
+    """Every ``docs/NAME[.md]`` a module names is a page of docs/ (a pointer to a missing page
+    was in agents/cost.py until 2026-12-14)."""
+    import re
+
+    missing = []
+    for path in sorted((ROOT / "icf_jax").rglob("*.py")):
+        for name in re.findall(r"\bdocs/([A-Za-z_]+)(?:\.md)?\b", path.read_text()):
+            if name in {"data", "img"}:
+                continue
+            if not (ROOT / "docs" / f"{name}.md").exists():
+                missing.append(f"{path.relative_to(ROOT)}: docs/{name}")
+    assert not missing, missing

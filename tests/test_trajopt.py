@@ -48,6 +48,7 @@ def test_smoothness_is_the_finite_difference_quadratic(static2):
     assert_close(smoothness(zero, jnp.asarray(theta)), 0.5 * np.sum((a @ theta) ** 2), 1e-9)
 
 
+@pytest.mark.slow
 def test_obstacle_cost_matches_mujoco_spheres_and_numpy(static2):
     sc, problem = static2
     path = np.asarray(full_path(problem, straight_line(problem)))
@@ -69,6 +70,7 @@ def test_obstacle_cost_matches_mujoco_spheres_and_numpy(static2):
     assert_close(cost, expected, 1e-6)
 
 
+@pytest.mark.slow
 def test_cost_gradient_matches_finite_differences(static2):
     _, problem = static2
     theta = straight_line(problem)

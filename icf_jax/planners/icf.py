@@ -109,6 +109,7 @@ class ICFPlanner:
         seed: int = 0,
         posture_gain: float = 8.0,
         spawn_per_cycle: int = 2,
+        followers: tuple[tuple[str, dict[str, float]], ...] = FOLLOWERS,
         overrides: dict[str, float] | None = None,
         refine: int = 0,
     ):
@@ -119,7 +120,8 @@ class ICFPlanner:
         self.name = f"icf-{global_planner}"
         self.world, self.scenario = world, scenario
         # 4 heuristic agents + 4 parameter sets x 3 field sets of the latest plan + its followers
-        self.pool = AgentPool(world, config or PoolConfig(capacity=16 + len(FOLLOWERS)))
+        self.followers = followers
+        self.pool = AgentPool(world, config or PoolConfig(capacity=16 + len(followers)))
         self.config = self.pool.config
         self.period = self.config.period
         self.global_planner = global_planner
@@ -231,10 +233,10 @@ class ICFPlanner:
                     parent_cost=-np.inf,  # new global information replaces the worst agents
                 )
                 self.pool.add(agent)
-        if not FOLLOWERS:
+        if not self.followers:
             return
         self._time_reference(response.path)
-        for label, scale in FOLLOWERS:
+        for label, scale in self.followers:
             params = _derive(base, scale, {}).replace(
                 field=jnp.asarray(b_a1, base.field.dtype),
                 track=jnp.ones((), base.dt.dtype),

@@ -53,7 +53,7 @@ class Controller:
     (setting ``params`` recompiles), so a call passes only q, dq, the cloud and the switch.
     A cloud is checked once, when a new cloud object arrives (one jitted pass over it; clouds are
     immutable, so the same object needs no second look); the host-side search that names the
-    bad rows runs only when that check fails. The command's finiteness comes back with it.
+    bad rows runs only when that check fails; the command itself is checked on the host.
     """
 
     def __init__(self, model, params: ControlParams, goal_pos, goal_rot):
@@ -78,11 +78,13 @@ class Controller:
         model, dtype = self.model, self.model.dtype
         goal_pos, goal_rot = jnp.asarray(self.goal_pos, dtype), jnp.asarray(self.goal_rot, dtype)
 
-        def checked(q, dq, cloud, fallback, index):
-            cmd = control_command(params, model, q, dq, cloud, goal_pos, goal_rot, fallback, index)
-            return cmd.dq, jnp.any(~jnp.isfinite(cmd.dq))
+        def command(q, dq, cloud, index, fallback: bool):
+            fb = jnp.asarray(1.0 if fallback else 0.0, dtype)
+            cmd = control_command(params, model, q, dq, cloud, goal_pos, goal_rot, fb, index)
+            return cmd.dq
 
-        self._fn = jax.jit(checked)
+        # the fallback switch is static: two compilations, and the unused forces folded away
+        self._fn = jax.jit(command, static_argnums=4)
 
     def command(
         self, q, dq, cloud: PointCloud, fallback: bool = False, index: CloudIndex | None = None
@@ -119,11 +121,11 @@ class Controller:
             if flags.any():
                 _raise_for(cloud, flags)
             self._checked_cloud = cloud  # held, so its identity cannot be reused
-        fb = self._np_dtype.type(1.0 if fallback else 0.0)
-        out, bad = self._fn(q, dq, cloud, fb, index)
-        if bad:  # unreachable for finite inputs; never pass NaN on
+        # one transfer: the command (a second output, a flag, cost ~0.04 ms more per call)
+        out = np.asarray(self._fn(q, dq, cloud, index, bool(fallback)), dtype=np.float64)
+        if not np.isfinite(out).all():  # unreachable for finite inputs; never pass NaN on
             raise FloatingPointError(f"non-finite command for q={q.tolist()}, dq={dq.tolist()}")
-        return np.asarray(out, dtype=np.float64)
+        return out
 
 
 _CLOUD_FIELDS = ("points", "normals", "velocities")
