@@ -207,12 +207,7 @@ def _cp_forces_still(
     and only distances, masks, weights and c_i are evaluated per (control point, point): 7 sums
     instead of 10, and about half the arithmetic per pair. Equal to the general path up to
     rounding (tested)."""
-    p, n = _rows(cloud.points), _rows(cloud.normals)
-    xs = _rows(x, column=True)
-    d = _sub(p, xs)
-    sq = _dot(d, d)
-    inv = jnp.where(sq > EPS * EPS, jax.lax.rsqrt(jnp.maximum(sq, EPS * EPS)), 0.0)
-    dist = sq * inv
+    n, d, inv, dist = _distances(cloud, x)
     mask = cloud.valid & (_dot(n, d) < 0.0) & (dist <= d_range)
     maskf = mask.astype(x.dtype)
     if field is None:
@@ -232,17 +227,14 @@ def _cp_forces_still(
     def perp(a: Array, u: Array) -> Array:
         return jnp.stack(_perp(_split(a), _split(u)), axis=-1)
 
-    valid0 = cloud.valid if cloud.valid.ndim == 1 else cloud.valid[0]
-    masked = jnp.where(valid0, dist[0], jnp.inf)
-    closest = jnp.min(masked)
-    index = jnp.arange(masked.shape[0], dtype=jnp.int32)
+    closest, index = _closest(cloud.valid, dist[0])
     return CPForces(
         cf=fade * perp(s_c, dd_hat) * scale,
         repulsive=fade * perp(-toward, dd_hat) * scale,
         fallback=-toward * scale,
         active=count,
         closest_distance=closest,
-        closest_index=jnp.min(jnp.where(masked == closest, index, masked.shape[0] - 1)),
+        closest_index=index,
     )
 
 
@@ -350,12 +342,7 @@ def cp_forces_rigid(
     dtype = x.dtype
     onehot = (cloud.obstacle_id[:, None] == jnp.arange(num_obstacles)[None]).astype(dtype)
     onehot = onehot * cloud.valid[:, None].astype(dtype)  # (n, j)
-    p, n = _rows(cloud.points), _rows(cloud.normals)
-    xs = _rows(x, column=True)
-    d = _sub(p, xs)
-    sq = _dot(d, d)
-    inv = jnp.where(sq > EPS * EPS, jax.lax.rsqrt(jnp.maximum(sq, EPS * EPS)), 0.0)
-    dist = sq * inv
+    n, d, inv, dist = _distances(cloud, x)
     maskf = ((_dot(n, d) < 0.0) & (dist <= d_range)).astype(dtype)  # (k, n); validity: onehot
     amp = maskf * logistic(dist, alpha, beta)
     w_cf = maskf * k_cf * jnp.minimum(inv, 1.0 / MIN_DISTANCE)
@@ -396,17 +383,35 @@ def cp_forces_rigid(
     cf = over_obstacles(fade * perp(jnp.cross(s_n, field), dd_hat)) * scale
     rep = over_obstacles(fade * perp(-toward, dd_hat)) * scale
     fb = -over_obstacles(toward) * scale
-    masked = jnp.where(cloud.valid, dist[0], jnp.inf)
-    closest = jnp.min(masked)
-    # the first index at the minimum, as a second plain min: two vectorised reductions instead
-    # of argmin's scalar (value, index) loop; a gather masked[argmin] would also make XLA
-    # recompute the distances inside the per-pair kernel (measured 0.077 -> 0.135 ms)
-    index = jnp.arange(num_points, dtype=jnp.int32)
+    closest, index = _closest(cloud.valid, dist[0])
     return CPForces(
         cf=cf,
         repulsive=rep,
         fallback=fb,
         active=count,
         closest_distance=closest,
-        closest_index=jnp.min(jnp.where(masked == closest, index, num_points - 1)),
+        closest_index=index,
     )
+
+
+def _distances(cloud: PointCloud, x: Float[Array, "k 3"]) -> tuple[Vec, Vec, Array, Array]:
+    """Normals n, offsets d = x_o - x, 1/|d| (0 at 0) and |d| of every (control point, point),
+    as component rows."""
+    p, n = _rows(cloud.points), _rows(cloud.normals)
+    d = _sub(p, _rows(x, column=True))
+    sq = _dot(d, d)
+    inv = jnp.where(sq > EPS * EPS, jax.lax.rsqrt(jnp.maximum(sq, EPS * EPS)), 0.0)
+    return n, d, inv, sq * inv
+
+
+def _closest(valid: Array, dist0: Array) -> tuple[Array, Array]:
+    """The first control point's closest valid point (a per-control-point cloud: its row 0):
+    the distance (inf if none) and the first index at it. The index is a second plain min: two
+    vectorised reductions instead of argmin's scalar (value, index) loop; a gather
+    masked[argmin] would also make XLA recompute the distances inside the per-pair kernel
+    (measured 0.077 -> 0.135 ms for the command)."""
+    valid0 = valid if valid.ndim == 1 else valid[0]
+    masked = jnp.where(valid0, dist0, jnp.inf)
+    closest = jnp.min(masked)
+    index = jnp.arange(masked.shape[0], dtype=jnp.int32)
+    return closest, jnp.min(jnp.where(masked == closest, index, masked.shape[0] - 1))
