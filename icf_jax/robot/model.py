@@ -342,12 +342,15 @@ class RobotSource:
 
 # End effector and control points for the MotionBenchMaker Panda URDF
 # (../shared/data/panda_mbm/panda_spherized.urdf), which uses the embedded model's link frames:
-# the grasp target is 0.105 m beyond the hand, the hand 0.107 m beyond link7.
+# the grasp target is 0.105 m beyond the hand, the hand 0.107 m beyond link7. cp_link7 sits in
+# the offset bulge of link 7 (its spheres at x, y = 0.02-0.06 m, z = 0.08 m): without it nothing
+# pushed that part away, and it grazed the cans of bookshelf problems (2026-12-14, results.md).
 MBM_PANDA_SITES: tuple[tuple[str, tuple[str, tuple[float, float, float]]], ...] = (
     ("ee", ("panda_grasptarget", (0.0, 0.0, 0.0))),
     ("cp_elbow", ("panda_link4", (0.0, 0.0, 0.0))),
     ("cp_forearm", ("panda_link5", (0.0, 0.07, -0.12))),
     ("cp_wrist", ("panda_link6", (0.08, 0.01, 0.0))),
+    ("cp_link7", ("panda_link7", (0.04, 0.04, 0.08))),
     ("cp_hand", ("panda_hand", (0.0, 0.0, 0.03))),
 )
 
