@@ -177,12 +177,12 @@ def test_build_world_culls_only_static_scenes():
     index = build_world(sc, spacing=0.02).index
     grid = robot_grid(ij.panda())
     assert index.spec.replace(max_candidates=grid.max_candidates) == grid
-    assert index.spec.max_candidates % 256 == 0
+    assert index.spec.max_candidates % 128 == 0
 
 
 @pytest.mark.slow
 def test_fitted_budget_bounds_every_query():
-    """The fitted budget (a box-filter bound) holds any query: dense random queries near the
+    """The fitted budget (the visit-stencil bound) holds any query: dense random queries near the
     shelf never overflow it, and it is not absurdly loose."""
     from icf_jax.world.neighbours import candidate_bound, fitted
 

@@ -71,17 +71,20 @@ def predict(
 ) -> tuple[RobotState, AgentTrace]:
     """Roll one agent out for ``num_steps`` steps; the trace includes the start state.
 
-    ``unroll`` steps per loop iteration (``lax.scan``'s unroll): on a GPU, where every loop
-    iteration costs kernel launches and a loop-condition check, a larger value trades compile
-    time for run time."""
+    The loop carries only the state; the trace (kinematics, exact clearance, manipulability) is
+    computed afterwards for all steps at once, one batched pass instead of small per-step
+    kernels (measured on a MotionBenchMaker shelf, 18 agents x 40 steps on 2 CPU cores: the
+    per-step record took about half of the batch's time). ``unroll`` steps per loop iteration
+    (``lax.scan``'s unroll): on a GPU, where every loop iteration costs kernel launches and a
+    loop-condition check, a larger value trades compile time for run time."""
 
     def body(s, _):
         s = step(params, s, world)
-        return s, _record(s, world)
+        return s, s
 
-    final, trace = jax.lax.scan(body, state, None, length=num_steps, unroll=unroll)
-    first = jax.tree.map(lambda x: x[None], _record(state, world))
-    return final, jax.tree.map(lambda a, b: jnp.concatenate([a, b]), first, trace)
+    final, states = jax.lax.scan(body, state, None, length=num_steps, unroll=unroll)
+    states = jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), state, states)
+    return final, jax.vmap(_record, in_axes=(0, None))(states, world)
 
 
 def predict_batch(

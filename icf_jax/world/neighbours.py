@@ -167,33 +167,34 @@ def build_index(cloud: PointCloud, spec: GridSpec) -> CloudIndex:
     )
 
 
+def visit_stencil(spec: GridSpec) -> np.ndarray:
+    """The cells a query may visit, as offsets from its own cell: every cell whose nearest point
+    is within ``radius`` of some point of the query's cell (per axis, max(0, |offset| - 1)
+    cells apart). A query visits a subset of these (:func:`gather` cuts each column's z extent
+    to its ball), and some query position in the cell visits each of them."""
+    half = spec.span // 2
+    r = np.arange(-half, half + 1)
+    gap = np.maximum(np.abs(r) - 1, 0) * spec.cell
+    g2 = gap[:, None, None] ** 2 + gap[None, :, None] ** 2 + gap[None, None, :] ** 2
+    return g2 <= spec.radius**2 * (1 + 1e-9)
+
+
 def candidate_bound(index: CloudIndex) -> int:
-    """An upper bound on the candidates of any query of ``index``: the most points in any cube
-    of span**3 cells (a query's column ranges lie in the cube around its cell; host-side, a box
-    filter of the cell counts by prefix sums). About 1.5x the most seen in practice (measured on
-    the MotionBenchMaker scenes)."""
+    """An upper bound on the candidates of any query of ``index``: the most points in the
+    :func:`visit_stencil` around any cell (host-side: the cell counts convolved with the
+    stencil, through FFTs). Tighter than the span**3 cube around the cell (about 0.7 of it for
+    cells of radius / 4), which costs every query slots it never fills."""
     spec = index.spec
-    counts = np.asarray(index.count).reshape(spec.dims)
-    half, span = spec.span // 2, spec.span
-    c = np.pad(np.pad(counts, half).cumsum(0).cumsum(1).cumsum(2), ((1, 0), (1, 0), (1, 0)))
-    nx, ny, nz = spec.dims
-    lo_x, hi_x = slice(0, nx), slice(span, span + nx)
-    lo_y, hi_y = slice(0, ny), slice(span, span + ny)
-    lo_z, hi_z = slice(0, nz), slice(span, span + nz)
-    cube = (
-        c[hi_x, hi_y, hi_z]
-        - c[lo_x, hi_y, hi_z]
-        - c[hi_x, lo_y, hi_z]
-        - c[hi_x, hi_y, lo_z]
-        + c[lo_x, lo_y, hi_z]
-        + c[lo_x, hi_y, lo_z]
-        + c[hi_x, lo_y, lo_z]
-        - c[lo_x, lo_y, lo_z]
-    )
-    return int(cube.max())
+    counts = np.asarray(index.count, dtype=np.float64).reshape(spec.dims)
+    stencil = visit_stencil(spec).astype(np.float64)
+    shape = [d + spec.span - 1 for d in spec.dims]
+    axes = (0, 1, 2)
+    spectrum = np.fft.rfftn(counts, shape, axes) * np.fft.rfftn(stencil, shape, axes)
+    conv = np.fft.irfftn(spectrum, shape, axes)
+    return int(np.rint(conv.max()))
 
 
-def fitted(index: CloudIndex, multiple: int = 256) -> CloudIndex:
+def fitted(index: CloudIndex, multiple: int = 128) -> CloudIndex:
     """``index`` with the candidate budget set to :func:`candidate_bound`, rounded up to
     ``multiple`` slots (fewer distinct shapes, fewer compilations): no query can overflow it."""
     bound = max(candidate_bound(index), 1)
