@@ -245,10 +245,13 @@ def bench_mbm(
     urdf = Path(urdf)
     if not urdf.exists():
         raise MBMError(f"robot URDF {urdf} not found; pass --urdf")
+    chosen_files = [select_problems(mbm_problem_files(f), first, sample, seed) for f in families]
+    # families interleaved (problem 1 of each, then 2, ...): a suite cut short covers them all
     problems = [
-        f"{fam.name}/{scene.stem}"
-        for fam in families
-        for scene, _ in select_problems(mbm_problem_files(fam), first, sample, seed)
+        f"{fam.name}/{files[i][0].stem}"
+        for i in range(max(map(len, chosen_files)))
+        for fam, files in zip(families, chosen_files, strict=True)
+        if i < len(files)
     ]
     out = Path(out)
     log = RunLog(out / "runs.jsonl")
