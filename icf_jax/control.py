@@ -89,6 +89,11 @@ class ControlParams(PyTree):
     # step sets q_posture and dq_ref to the reference at its time (docs/planners.md, ICF).
     # [1/s^2]; damping 2 sqrt(k_track) (critical); 64: stable at the agents' 0.05 s steps too
     k_track: Float[Array, ""]
+    # > 0: velocity-level tracking instead, qd = dq_ref + k_track_v (q_ref - q) plus the
+    # avoidance forces' one-step increment [1/s]. A piecewise-linear reference is then followed
+    # exactly at any step that divides ref_dt, so the real robot (0.01 s) does what the agents
+    # predicted (0.05 s); the PD's lag differs between the two steps and cuts the plan's corners
+    k_track_v: Float[Array, ""]
     track: Float[Array, ""]
     ref_t0: Float[Array, ""]
     ref_dt: Float[Array, ""]
@@ -122,6 +127,7 @@ DEFAULTS = dict(
     k_ns=0.0,
     k_posture=0.0,
     k_track=64.0,
+    k_track_v=0.0,
 )
 REF_WAYPOINTS = 32  # configurations in a plan-following reference (static shape)
 
@@ -410,6 +416,11 @@ def control_command(
     # following, the joints keep their whole velocity (a joint-space double integrator), not
     # only its task-space part J+ J dq: else the PD would act on the nullspace at first order
     qd = qd + jnp.where(follow, dq - pinv @ twist, 0.0)
+    # velocity-level following: the reference's velocity, a proportional correction and the
+    # avoidance forces (the plan lies within the joint range: no joint-limit spring)
+    avoid = pinv @ f_ee + jnp.einsum("kin,ki->n", jac.cp, f_cp)
+    qd_v = p.dq_ref + p.k_track_v * (p.q_posture - q) + avoid * p.dt
+    qd = jnp.where(follow & (p.k_track_v > 0), qd_v, qd)
     qd = limit_command(qd, q, model.dq_max, model.q_lower, model.q_upper, p.dt)
     return Command(
         dq=qd,

@@ -13,11 +13,12 @@ What the pool decides (host side, NumPy):
 - selection with hysteresis: a new best agent replaces the current one only if its cost is below
   ``hysteresis`` (0.9) times the current best's cost of the same cycle;
 - deletion: an agent whose previous prediction, at the current time, is more than ``deviation``
-  from the real end effector is removed (the real robot went elsewhere); the best is kept;
-- admission: a new agent takes a free slot, or replaces the worst agent (not the best, not one
-  admitted since the last evaluation) whose cost is above the cost of the agent it was derived
-  from; agents with the same gains and (nearly) the same field vectors as one that stays (any
-  agent but the one the newcomer replaces) are refused;
+  from the real end effector is removed (the real robot went elsewhere); the best and pinned
+  agents are kept;
+- admission: a new agent takes a free slot, or replaces the worst agent (not the best, not a
+  pinned one, not one admitted since the last evaluation) whose cost is above the cost of the
+  agent it was derived from; agents with the same gains and (nearly) the same field vectors as
+  one that stays (any agent but the one the newcomer replaces) are refused;
 - the fallback (:func:`switch_fallback`): on when no prediction is collision-free, off again as
   soon as one is feasible — collision-free and ending at the goal or at least ``progress``
   closer to it than the robot is now.
@@ -75,6 +76,10 @@ class Agent:
     params: ControlParams  # unbatched, dt = the prediction step
     label: str  # how its field vectors were made, e.g. "goal" or "goal>velocity@2"
     parent_cost: float = np.inf  # cost of the agent it was derived from when it was made
+    # kept until its owner removes it: never deleted for deviation nor evicted by a newcomer
+    # (e.g. a plan follower, re-anchored at the real state every cycle)
+    pinned: bool = False
+    plan: int | None = None  # the global plan whose reference it follows (plan followers)
 
 
 @dataclasses.dataclass
@@ -141,6 +146,10 @@ class AgentPool:
     def active(self) -> np.ndarray:
         return np.array([a is not None for a in self.slots])
 
+    def _pinned(self, slot: int) -> bool:
+        agent = self.slots[slot]
+        return agent is not None and agent.pinned
+
     def _is_duplicate(self, params: ControlParams, leaving: int | None = None) -> bool:
         """Same gains and field vectors within ``duplicate`` (max abs difference) as an agent
         that stays (the agent of slot ``leaving``, which the newcomer replaces, does not)."""
@@ -177,7 +186,10 @@ class AgentPool:
             worse = [
                 i
                 for i in np.argsort(-cost)
-                if i != self.best and i not in self.fresh and cost[i] > agent.parent_cost
+                if i != self.best
+                and i not in self.fresh
+                and not self._pinned(i)
+                and cost[i] > agent.parent_cost
             ]
             if not worse:
                 return None
@@ -225,7 +237,7 @@ class AgentPool:
         ee = np.asarray(end_effector_position(self.world.model, jnp.asarray(q)))
         gone = []
         for i, agent in enumerate(self.slots):
-            if agent is None or i == self.best or not last.active[i]:
+            if agent is None or i == self.best or agent.pinned or not last.active[i]:
                 continue
             if np.linalg.norm(last.ee_pos[i, index] - ee) > self.config.deviation:
                 self.remove(i)

@@ -143,6 +143,7 @@ class EncounterSpawner:
                         with_field(agent.params, field),
                         f"{agent.label}>{label}@{j}",
                         parent_cost=float(ev.cost[a]),
+                        plan=agent.plan,
                     )
                     pool.add(child)
         return events

@@ -59,12 +59,15 @@ from .planner import Decision, Refiner, agent_decision
 
 ROOT_HEURISTICS = ("goal", "goal_line", "random", "random")
 # Plan-following agents (beyond the paper, docs/planners.md): the joints follow the latest plan,
-# timed at REF_SPEED [m/s] of the end effector and REF_JOINT_SPEED x the joint limits, by a joint
-# PD, with the plan's field vectors B_A1 on top (base gains), and one with no fields at all.
-FOLLOWERS: tuple[tuple[str, dict[str, float]], ...] = (
-    ("follow", {}),
-    ("follow-pure", {"k_cf": 0.0, "k_rep": 0.0}),  # the plan alone: the cost judges it
+# timed at REF_SPEED [m/s] of the end effector and REF_JOINT_SPEED x the joint limits: one by a
+# joint PD with the plan's field vectors B_A1 on top (base gains), one executing the plan alone
+# (no fields, velocity-level tracking: the real robot does exactly what it predicted).
+# (label, multiplicative factors, absolute values), as DERIVED_PARAM_SETS
+FOLLOWERS: tuple[tuple[str, dict[str, float], dict[str, float]], ...] = (
+    ("follow", {}, {}),
+    ("follow-pure", {"k_cf": 0.0, "k_rep": 0.0}, {"k_track_v": 10.0}),
 )
+FOLLOWED_PLANS = 2  # the followers of this many latest plans stay in the pool
 REF_DT = 0.1  # s between reference configurations
 REF_SPEED = 0.8 * DEFAULTS["v_max"]
 REF_JOINT_SPEED = 0.5
@@ -109,7 +112,7 @@ class ICFPlanner:
         seed: int = 0,
         posture_gain: float = 8.0,
         spawn_per_cycle: int = 2,
-        followers: tuple[tuple[str, dict[str, float]], ...] = FOLLOWERS,
+        followers: tuple[tuple[str, dict[str, float], dict[str, float]], ...] = FOLLOWERS,
         overrides: dict[str, float] | None = None,
         refine: int = 0,
     ):
@@ -119,9 +122,11 @@ class ICFPlanner:
             )
         self.name = f"icf-{global_planner}"
         self.world, self.scenario = world, scenario
-        # 4 heuristic agents + 4 parameter sets x 3 field sets of the latest plan + its followers
+        # 4 heuristic agents + 4 parameter sets x 3 field sets of the latest plan + the followers
+        # of the latest FOLLOWED_PLANS plans
         self.followers = followers
-        self.pool = AgentPool(world, config or PoolConfig(capacity=16 + len(followers)))
+        capacity = 16 + FOLLOWED_PLANS * len(followers)
+        self.pool = AgentPool(world, config or PoolConfig(capacity=capacity))
         self.config = self.pool.config
         self.period = self.config.period
         self.global_planner = global_planner
@@ -162,8 +167,8 @@ class ICFPlanner:
         self.default_field = self.base.field
         self.latest: Extraction | None = None  # for visualisation
         self.latest_path: np.ndarray | None = None
-        self.reference: np.ndarray | None = None  # the latest plan timed at REF_DT
-        self.ref_index = 0  # progress of the robot along it (closest sample so far)
+        # the latest FOLLOWED_PLANS plans timed at REF_DT, by request number
+        self.references: dict[int, _Reference] = {}
 
     # -- the global planner ---------------------------------------------------------------------
     def _request(self, state: RobotState, budget: float | None = None) -> None:
@@ -222,6 +227,7 @@ class ICFPlanner:
         b_best = np.asarray(p_best.field)
         b_a1 = np.where(np.asarray(ex.valid1)[..., None], np.asarray(ex.b1), b_best)
         b_a2 = np.where(np.asarray(ex.valid2)[..., None], np.asarray(ex.b2), b_a1)
+        self._add_followers(base, b_a1, response.path)
         variants = [("best", p_best)] + [
             (label, _derive(base, scale, absolute)) for label, scale, absolute in self.derived
         ]
@@ -233,51 +239,56 @@ class ICFPlanner:
                     parent_cost=-np.inf,  # new global information replaces the worst agents
                 )
                 self.pool.add(agent)
+
+    def _add_followers(self, base: ControlParams, field: np.ndarray, path: np.ndarray) -> None:
+        """The latest plan's followers, beside those of the previous FOLLOWED_PLANS - 1 plans
+        (the oldest plan's make way). They are pinned (no deletion for deviation, no eviction):
+        re-anchored at the real state every cycle, they are each plan's standing offer, which
+        the cost accepts or not. Measured on the MotionBenchMaker shelves: unpinned, the
+        encounter-made children of greedier agents evicted them in the first cycle and they
+        never drove the robot; with only the latest plan's, a new plan made near the goal (a
+        detour, as RRTConnect's often are) replaced the one about to arrive."""
         if not self.followers:
             return
-        self._time_reference(response.path)
-        for label, scale in self.followers:
-            params = _derive(base, scale, {}).replace(
-                field=jnp.asarray(b_a1, base.field.dtype),
+        plan = self.requests
+        self.references[plan] = _Reference(self.world.model, path)
+        for old in sorted(self.references)[:-FOLLOWED_PLANS]:
+            del self.references[old]
+        retire = [
+            i
+            for i, a in enumerate(self.pool.slots)
+            if a is not None and a.pinned and a.plan not in self.references
+        ]
+        for label, scale, absolute in self.followers:
+            params = _derive(base, scale, absolute).replace(
+                field=jnp.asarray(field, base.field.dtype),
                 track=jnp.ones((), base.dt.dtype),
                 ref_dt=jnp.asarray(REF_DT, base.dt.dtype),
-                ref_path=self._anchored(np.asarray(response.path[0])),
+                ref_path=self.references[plan].anchored(np.asarray(path[0])),
             )
-            agent = Agent(params, f"plan{self.requests}:{label}:B_A1", parent_cost=-np.inf)
-            self.pool.add(agent)
-
-    # -- plan following -------------------------------------------------------------------------
-    def _time_reference(self, path: np.ndarray) -> None:
-        """The latest plan as configurations REF_DT apart, at the agents' speed limits."""
-        model = self.world.model
-        ee = np.asarray(_fk_ee(model, jnp.asarray(path, model.dtype)), dtype=np.float64)
-        dq_max = np.asarray(model.dq_max, dtype=np.float64) * REF_JOINT_SPEED
-        self.reference = time_path(np.asarray(path), ee, dq_max, REF_SPEED, REF_DT)
-        self.ref_index = 0
-
-    def _anchored(self, q: np.ndarray) -> jax.Array:
-        """REF_WAYPOINTS samples of the reference from the one closest to ``q`` (searched from
-        a little behind the progress so far, so a robot that falls back is caught up), padded
-        with the plan's last configuration."""
-        ref = self.reference
-        assert ref is not None
-        start = max(self.ref_index - 2, 0)
-        near = start + int(np.argmin(np.linalg.norm(ref[start:] - np.asarray(q), axis=1)))
-        self.ref_index = near
-        window = ref[near : near + REF_WAYPOINTS]
-        pad = np.repeat(ref[-1:], REF_WAYPOINTS - len(window), axis=0)
-        return jnp.asarray(np.concatenate([window, pad]), self.world.model.dtype)
+            agent = Agent(params, f"plan{plan}:{label}:B_A1", -np.inf, pinned=True, plan=plan)
+            if retire:  # in the slot of a retired follower
+                self.pool.replace(retire.pop(0), agent)
+            else:
+                self.pool.add(agent)
+        for i in retire:
+            self.pool.remove(i)
 
     def _follow_from(self, state: RobotState) -> None:
-        """Re-anchor every plan-following agent's reference at the real state (each cycle)."""
-        if self.reference is None:
+        """Re-anchor every plan-following agent's reference at the real state (each cycle):
+        its own plan's, or the latest plan's once its own is no longer kept."""
+        if not self.references:
             return
-        path = None
+        latest = max(self.references)
+        paths: dict[int, jax.Array] = {}
         for i, agent in enumerate(self.pool.slots):
-            if agent is not None and float(agent.params.track) > 0.5:
-                path = self._anchored(np.asarray(state.q)) if path is None else path
-                params = agent.params.replace(ref_path=path)
-                self.pool.replace(i, dataclasses.replace(agent, params=params))
+            if agent is None or float(agent.params.track) <= 0.5:
+                continue
+            plan = agent.plan if agent.plan in self.references else latest
+            if plan not in paths:
+                paths[plan] = self.references[plan].anchored(np.asarray(state.q))
+            params = agent.params.replace(ref_path=paths[plan])
+            self.pool.replace(i, dataclasses.replace(agent, params=params, plan=plan))
 
     def _plan_step(self, state: RobotState) -> None:
         assert self.worker is not None
@@ -356,6 +367,30 @@ class ICFPlanner:
         if self.worker is not None:
             self.worker.close()
             self.worker = None
+
+
+class _Reference:
+    """A plan as configurations REF_DT apart at the agents' speed limits, and the robot's
+    progress along it (the closest sample so far)."""
+
+    def __init__(self, model, path: np.ndarray):
+        ee = np.asarray(_fk_ee(model, jnp.asarray(path, model.dtype)), dtype=np.float64)
+        dq_max = np.asarray(model.dq_max, dtype=np.float64) * REF_JOINT_SPEED
+        self.samples = time_path(np.asarray(path), ee, dq_max, REF_SPEED, REF_DT)
+        self.index = 0
+        self.dtype = model.dtype
+
+    def anchored(self, q: np.ndarray) -> jax.Array:
+        """REF_WAYPOINTS samples from the one closest to ``q`` (searched from a little behind
+        the progress so far, so a robot that falls back is caught up), padded with the plan's
+        last configuration."""
+        ref = self.samples
+        start = max(self.index - 2, 0)
+        near = start + int(np.argmin(np.linalg.norm(ref[start:] - np.asarray(q), axis=1)))
+        self.index = near
+        window = ref[near : near + REF_WAYPOINTS]
+        pad = np.repeat(ref[-1:], REF_WAYPOINTS - len(window), axis=0)
+        return jnp.asarray(np.concatenate([window, pad]), self.dtype)
 
 
 def _derive(params: ControlParams, scale: dict[str, float], absolute: dict[str, float]):
