@@ -125,16 +125,33 @@ def test_plan_following_reference_and_tracking():
         ref_dt=jnp.asarray(0.05, model.dtype),
         ref_path=jnp.asarray(path, model.dtype),
     )
-    for t in (0.0, 0.5, 0.61, 1.234, 2.049, 5.0):
-        got = at_reference(params, jnp.asarray(t, model.dtype))
+
+    def ref(t):
         k = np.clip((t - 0.5) / 0.05, 0, REF_WAYPOINTS - 1)
-        want = np.stack([np.interp(k, np.arange(REF_WAYPOINTS), path[:, j]) for j in range(7)])
-        assert_close(got.q_posture, want, 1e-5)
-        i = min(int(k), REF_WAYPOINTS - 2)
-        slope = (path[i + 1] - path[i]) / 0.05 if k < REF_WAYPOINTS - 1 else np.zeros(7)
-        assert_close(got.dq_ref, slope, 1e-4)
+        return np.stack([np.interp(k, np.arange(REF_WAYPOINTS), path[:, j]) for j in range(7)])
+
+    dt = float(params.dt)
+    for t in (0.0, 0.5, 0.61, 1.234, 2.049, 5.0):  # 2.049: the step crosses the reference's end
+        got = at_reference(params, jnp.asarray(t, model.dtype))
+        assert_close(got.q_posture, ref(t), 1e-5)
+        assert_close(got.dq_ref, (ref(t + dt) - ref(t)) / dt, 1e-4)  # mean over the step
     off = at_reference(params.replace(track=jnp.zeros((), model.dtype)), jnp.asarray(1.0))
     assert_close(off.q_posture, params.q_posture, 0)
     state = initial_state(model, q0)
     final, _ = jax.jit(rollout, static_argnums=3)(params, state, world, 500)
     assert np.max(np.abs(np.asarray(final.q) - path[-1])) < 0.01
+    # velocity-level tracking from the reference's first configuration: exactly on the
+    # reference at every step, whether the step is 0.01 s (the robot) or 0.05 s (the agents)
+    pure = params.replace(
+        ref_t0=jnp.zeros((), model.dtype),
+        k_cf=jnp.zeros((), model.dtype),
+        k_rep=jnp.zeros((), model.dtype),
+        k_track_v=jnp.asarray(10.0, model.dtype),
+    )
+    for dt in (0.01, 0.05):
+        steps = int(round(REF_WAYPOINTS * 0.05 / dt))
+        _, states = rollout(pure.replace(dt=jnp.asarray(dt, model.dtype)), state, world, steps)
+        t = np.arange(1, steps + 1) * dt
+        k = np.clip(t / 0.05, 0, REF_WAYPOINTS - 1)
+        want = np.stack([np.interp(k, np.arange(REF_WAYPOINTS), path[:, j]) for j in range(7)], -1)
+        assert_close(states.q, want, 1e-4)

@@ -244,3 +244,28 @@ def test_counters_and_duplicates_on_eviction(static1):
     assert (pool.evicted, pool.deleted, pool.created) == (1, 0, 4)
     pool.remove(1)
     assert (pool.evicted, pool.deleted) == (1, 1)
+
+
+def test_pinned_agents_are_neither_evicted_nor_pruned(static1):
+    """A pinned agent (a plan follower) stays through admissions that would evict it and
+    through a deviation that would delete it; an unpinned one in its place goes."""
+    _, world = static1
+    q = np.asarray(ij.PANDA_HOME)
+    ee = np.asarray(forward_kinematics(world.model, jnp.asarray(q, world.model.dtype)).ee_pos)
+    for pinned, kept in ((True, True), (False, False)):
+        pool = AgentPool(world, dataclasses.replace(SMALL, capacity=2))
+        assert pool.add(_agent(world, 1.0, "best")) == 0
+        worst = _agent(world, -1.0, "worst")
+        assert pool.add(dataclasses.replace(worst, pinned=pinned)) == 1
+        pool.last, pool.best = _evaluation([1.0, 9.0]), 0
+        pool.fresh.clear()
+        newcomer = Agent(_agent(world, 0.3, "new").params, "new", parent_cost=2.0)
+        assert (pool.add(newcomer) is None) == kept  # slot 1 is the only one it could take
+        pool = AgentPool(world, dataclasses.replace(SMALL, capacity=2))
+        pool.add(_agent(world, 1.0, "best"))
+        pool.add(dataclasses.replace(worst, pinned=pinned))
+        traj = np.broadcast_to(ee, (2, 17, 3)).copy()
+        traj[1] += [0.0, 0.2, 0.0]  # slot 1 went elsewhere
+        pool.best = 0
+        pool.last = _evaluation([1.0, 2.0], ee=traj)
+        assert pool.prune(q, 0.1) == ([] if kept else [1])

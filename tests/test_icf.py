@@ -44,11 +44,15 @@ def test_plan_agents_carry_the_extracted_field_vectors(static1):
             follower = agents.pop(label).params
             assert float(follower.track) == 1.0
             np.testing.assert_allclose(follower.ref_path[0], path[0], atol=1e-5)
-            ref = planner.reference  # the plan timed every REF_DT, ending at its last state
-            assert ref is not None and np.allclose(ref[-1], path[-1], atol=1e-6)
+            assert planner.pool.slots[
+                [a.label if a else None for a in planner.pool.slots].index(label)
+            ].pinned
+            ref = planner.references[1].samples  # the plan timed every REF_DT, to its end
+            assert np.allclose(ref[-1], path[-1], atol=1e-6)
             window = np.concatenate([ref, np.repeat(ref[-1:], 32, axis=0)])[:32]
             np.testing.assert_allclose(follower.ref_path, window, atol=1e-5)
         assert float(follower.k_cf) == 0.0 and float(follower.k_rep) == 0.0  # the pure one
+        assert float(follower.k_track_v) > 0.0  # velocity-level tracking
         goal_agent = agents.pop("goal0").params
         np.testing.assert_allclose(goal_agent.q_posture, path[-1], atol=1e-6)
         goal = goal_agent.field  # B_best before the first plan: the goal heuristic

@@ -61,17 +61,25 @@ def step_with_command(
 
 
 def at_reference(params: ControlParams, t: Float[Array, ""]) -> ControlParams:
-    """``params`` with q_posture and dq_ref set to the plan-following reference at time ``t``
-    (linear between waypoints, held at the last); unchanged unless ``params.track`` is on."""
+    """``params`` with q_posture set to the plan-following reference at time ``t`` (linear
+    between waypoints, held at the last) and dq_ref to its mean velocity over the step
+    [t, t + dt]: with it a velocity-level follower lands on the reference exactly, across
+    waypoints and at its end alike. Unchanged unless ``params.track`` is on."""
+    q_ref = _reference(params, t)
+    follow = params.track > 0.5
+    dq_ref = (_reference(params, t + params.dt) - q_ref) / params.dt
+    return params.replace(
+        q_posture=jnp.where(follow, q_ref, params.q_posture),
+        dq_ref=jnp.where(follow, dq_ref, 0.0),
+    )
+
+
+def _reference(params: ControlParams, t: Float[Array, ""]) -> Float[Array, " n"]:
     num = params.ref_path.shape[0]
     s = jnp.clip((t - params.ref_t0) / params.ref_dt, 0.0, num - 1.0)
     i = jnp.minimum(jnp.floor(s).astype(jnp.int32), num - 2)
     a, b = params.ref_path[i], params.ref_path[i + 1]
-    f = s - i
-    follow = params.track > 0.5
-    q_ref = jnp.where(follow, a + f * (b - a), params.q_posture)
-    dq_ref = jnp.where(follow & (s < num - 1.0), (b - a) / params.ref_dt, 0.0)
-    return params.replace(q_posture=q_ref, dq_ref=dq_ref)
+    return a + (s - i) * (b - a)
 
 
 def step(params: ControlParams, state: RobotState, world: World) -> RobotState:
