@@ -140,15 +140,15 @@ def _run(args: argparse.Namespace) -> int:
     from .planners.registry import GLOBAL_METHODS, METHODS, make_planner
     from .sim.open_loop import simulate_global
     from .sim.simulate import MODES, simulate
-    from .world.scenarios import load_scenario
     from .world.scene import build_world
+    from .world.scene_files import resolve_scenario
 
     if args.method not in METHODS and args.method not in GLOBAL_METHODS:
         known = sorted(METHODS) + sorted(GLOBAL_METHODS)
         raise ValueError(f"unknown method {args.method!r}; expected one of {known}")
     if args.mode not in MODES:
         raise ValueError(f"unknown --mode {args.mode!r}; expected one of {MODES}")
-    scenario = load_scenario(args.scenario)
+    scenario = resolve_scenario(args.scenario, urdf=args.urdf, request=args.request)
     overrides = _parse_overrides(args.set)
     if args.goal is not None:
         scenario = _check_goal(scenario, args.goal)
@@ -170,7 +170,8 @@ def _run(args: argparse.Namespace) -> int:
         result = simulate(
             scenario, planner=planner, world=world, mode=args.mode, progress=not args.quiet
         )
-    out = Path(args.out) if args.out else Path("out") / f"{scenario.name}-{args.method}"
+    name = scenario.name.replace("/", "-")
+    out = Path(args.out) if args.out else Path("out") / f"{name}-{args.method}"
     path = result.save(out)
     rows = [
         ("scenario", scenario.name),
@@ -232,11 +233,10 @@ def _run(args: argparse.Namespace) -> int:
 def _viz(args: argparse.Namespace) -> int:
     from .planners.registry import METHODS
     from .runtime import configure_low_latency
-    from .world.scenarios import SCENARIOS
+    from .world.scene_files import resolve_scenario
 
     configure_low_latency()
-    if args.scenario not in SCENARIOS:
-        raise ValueError(f"unknown scenario {args.scenario!r}; expected one of {sorted(SCENARIOS)}")
+    resolve_scenario(args.scenario)  # a bad name or file: one message before the server starts
     if args.method not in METHODS:
         raise ValueError(f"unknown method {args.method!r}; expected one of {sorted(METHODS)}")
     if not 0 < args.port < 65536:
@@ -345,7 +345,18 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="icf", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="simulate a planner on a scenario")
-    run.add_argument("scenario", help="static1, static2, dynamic1, dynamic2 or complex")
+    scenario_help = (
+        "static1, static2, dynamic1, dynamic2, complex, or a scene file: a MotionBenchMaker / "
+        "MoveIt planning scene (sceneNNNN.yaml, its requestNNNN.yaml beside it) or an icf_jax "
+        "scenario file (docs/scenarios.md)"
+    )
+    run.add_argument("scenario", help=scenario_help)
+    run.add_argument(
+        "--urdf",
+        help="robot URDF of a MotionBenchMaker scene (default: panda_mbm/panda_spherized.urdf "
+        "beside the scene's folder or above it)",
+    )
+    run.add_argument("--request", help="request file of a MotionBenchMaker scene")
     run.add_argument(
         "--method",
         default="cf",
@@ -386,7 +397,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=_run)
     viz = sub.add_parser("viz", help="run a planner live in the browser (viser)")
-    viz.add_argument("scenario", help="static1, static2, dynamic1, dynamic2 or complex")
+    viz.add_argument("scenario", help=scenario_help)
     viz.add_argument("--method", default="cfp", help="any method of `icf run` (default: cfp)")
     viz.add_argument("--host", default="127.0.0.1")
     viz.add_argument("--port", type=int, default=8080)

@@ -107,7 +107,8 @@ def test_cli_bench_errors(tmp_path):
 
 
 def test_problem_selection_and_urdf_lookup(tmp_path):
-    from icf_jax.bench.suite import default_mbm_urdf, select_problems
+    from icf_jax.bench.suite import select_problems
+    from icf_jax.world.mbm import default_mbm_urdf
 
     files = list(range(20))
     assert select_problems(files, first=3) == [0, 1, 2]

@@ -28,7 +28,6 @@ from .runs import CAUSES, RunLog, run_jobs, run_method
 
 RANDOM_METHODS = ("apf", "cf", "cfp", "icf-prm")
 MBM_METHODS = ("apf", "cf", "cfp", "icf-rrtconnect", "rrtconnect")
-PANDA_MBM_URDF = "panda_mbm/panda_spherized.urdf"  # under the shared data folder
 
 
 def wilson(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
@@ -177,23 +176,6 @@ def _mbm_job(
     return record
 
 
-def default_mbm_urdf(problems: str | os.PathLike[str]) -> Path:
-    """The robot URDF for a folder of problem families: ``panda_mbm/panda_spherized.urdf`` beside
-    the folder, else in a folder above it (the shared data layout is ``data/mbm/problems`` with
-    ``data/panda_mbm``); an error that lists every place looked in if none has it."""
-    root = Path(problems).resolve()
-    looked = []
-    for folder in (root, *root.parents):
-        candidate = folder / PANDA_MBM_URDF
-        looked.append(str(candidate))
-        if candidate.exists():
-            return candidate
-    raise FileNotFoundError(
-        f"no robot URDF for {problems}: looked for {PANDA_MBM_URDF} in {len(looked)} places "
-        f"({looked[0]}, ..., {looked[-1]}); pass --urdf"
-    )
-
-
 def select_problems(
     files: Sequence[Any], first: int | None = None, sample: int | None = None, seed: int = 0
 ) -> list[Any]:
@@ -226,7 +208,7 @@ def bench_mbm(
     """Run (or resume) the MotionBenchMaker suite and write ``mbm.md``/``mbm.json``: per family
     the first ``first`` problems, or a ``sample`` drawn with ``seed`` (:func:`select_problems`).
     Success as the robometrics evaluator judges it (position within 1 cm, no collision)."""
-    from ..world.mbm import MBMError, mbm_problem_files
+    from ..world.mbm import MBMError, default_mbm_urdf, mbm_problem_files
 
     _check_methods(methods)
     if sample is not None:

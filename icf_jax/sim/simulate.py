@@ -62,6 +62,7 @@ class RunResult:
     ``q``, ``ee_pos`` and ``clearance`` have one row per state reached, the start included."""
 
     scenario: str
+    scenario_source: str | None  # the scene file the scenario was read from, if any
     method: str
     success: bool
     reason: str
@@ -90,6 +91,7 @@ class RunResult:
         """JSON-ready metrics (no trajectories)."""
         keys = (
             "scenario",
+            "scenario_source",
             "method",
             "success",
             "reason",
@@ -222,6 +224,7 @@ class RunRecorder:
         iters_ms = np.array(self.iters) * 1e3 if self.iters else np.zeros(1)
         return RunResult(
             scenario=self.scenario.name,
+            scenario_source=self.scenario.source,
             method=method,
             success=self.reason == "success",
             reason=self.reason,

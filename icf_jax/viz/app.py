@@ -26,8 +26,9 @@ import viser.uplot
 from ..agents.pool import PoolConfig
 from ..planners.registry import METHODS, make_planner
 from ..sim.simulate import LockstepRun, start_lockstep
-from ..world.scenarios import SCENARIOS, load_scenario
+from ..world.scenarios import SCENARIOS
 from ..world.scene import build_world
+from ..world.scene_files import resolve_scenario
 from .scene import HIDDEN_BY_DEFAULT, LAYERS, SceneLayers, load_urdf_meshes
 
 TRACE_POINTS = 2000
@@ -78,7 +79,11 @@ class Viewer:
 
     def _gui(self, scenario: str, method: str, agents: int) -> None:
         gui = self.server.gui
-        self.g_scenario = gui.add_dropdown("scenario", tuple(SCENARIOS), initial_value=scenario)
+        self.g_scenario = gui.add_dropdown(
+            "scenario",
+            tuple(SCENARIOS) + (() if scenario in SCENARIOS else (scenario,)),  # a scene file
+            initial_value=scenario,
+        )
         self.g_method = gui.add_dropdown("method", tuple(METHODS), initial_value=method)
         buttons = gui.add_button_group("run", ("Play", "Pause", "Step", "Reset"))
         self.g_speed = gui.add_slider("speed", 0.1, 4.0, 0.1, 1.0)
@@ -141,7 +146,7 @@ class Viewer:
             old = getattr(self, "run", None)
             if old is not None:
                 old.planner.close()
-            self.scenario = load_scenario(scenario)
+            self.scenario = resolve_scenario(scenario)
             self.world = build_world(self.scenario)
             overrides = {"k_cf": float(self.g_k_cf.value), "v_max": float(self.g_v_max.value)}
             pool = PoolConfig(capacity=int(self.g_agents.value))

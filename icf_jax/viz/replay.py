@@ -22,6 +22,7 @@ import viser
 from ..sim.simulate import RunResult
 from ..world.scenarios import Scenario, load_scenario
 from ..world.scene import build_world
+from ..world.scene_files import resolve_scenario
 from .scene import SceneLayers, load_urdf_meshes
 
 
@@ -40,8 +41,9 @@ def load_run(folder: str | os.PathLike[str]) -> dict[str, Any]:
 
 def _as_run(run: RunResult | str | os.PathLike[str] | dict[str, Any]) -> dict[str, Any]:
     if isinstance(run, RunResult):
-        return {"scenario": run.scenario, "method": run.method, "t": run.t, "q": run.q,
-                "ee_pos": run.ee_pos, "reason": run.reason}  # fmt: skip
+        return {"scenario": run.scenario, "scenario_source": run.scenario_source,
+                "method": run.method, "t": run.t, "q": run.q, "ee_pos": run.ee_pos,
+                "reason": run.reason}  # fmt: skip
     if isinstance(run, dict):
         return run
     return load_run(run)
@@ -68,7 +70,8 @@ class RunReplay:
                 f"a run needs t, q, ee_pos of one length > 0, got {len(self.t)}, "
                 f"{len(self.q)}, {len(self.ee)}"
             )
-        self.scenario = scenario or load_scenario(self.run["scenario"])
+        source = self.run.get("scenario_source") or self.run["scenario"]
+        self.scenario = scenario or resolve_scenario(source)
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.port = self.server.get_port()
         meshes = None if urdf is None else load_urdf_meshes(urdf)

@@ -24,6 +24,7 @@ from .primitives import Obstacle, ObstacleError
 from .scenarios import Scenario, make_scenario
 
 ARM_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
+PANDA_MBM_URDF = "panda_mbm/panda_spherized.urdf"  # under the shared data folder
 
 
 class MBMError(ValueError):
@@ -195,3 +196,20 @@ def mbm_problem_files(folder: str | os.PathLike[str]) -> list[tuple[Path, Path]]
     if not pairs:
         raise MBMError(f"{folder}: no sceneNNNN.yaml files")
     return pairs
+
+
+def default_mbm_urdf(problems: str | os.PathLike[str]) -> Path:
+    """The robot URDF for a folder of problem families: ``panda_mbm/panda_spherized.urdf`` beside
+    the folder, else in a folder above it (the shared data layout is ``data/mbm/problems`` with
+    ``data/panda_mbm``); an error that lists every place looked in if none has it."""
+    root = Path(problems).resolve()
+    looked = []
+    for folder in (root, *root.parents):
+        candidate = folder / PANDA_MBM_URDF
+        looked.append(str(candidate))
+        if candidate.exists():
+            return candidate
+    raise FileNotFoundError(
+        f"no robot URDF for {problems}: looked for {PANDA_MBM_URDF} in {len(looked)} places "
+        f"({looked[0]}, ..., {looked[-1]}); pass --urdf"
+    )

@@ -38,6 +38,9 @@ class Scenario:
     # the goal is reached within 1 cm and this orientation error [rad]; inf: position only (the
     # MotionBenchMaker convention of the robometrics evaluator, orientation reported beside it)
     rotation_tolerance: float = 0.05
+    # the scene file it was read from (resolved path; None for a named or generated scenario),
+    # so that a recorded run can be replayed from its result alone
+    source: str | None = None
 
     @property
     def is_dynamic(self) -> bool:
