@@ -418,7 +418,11 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="benchmark suites: table, random, mbm")
     suites = bench.add_subparsers(dest="suite", required=True)
     table = suites.add_parser("table", help="the paper's comparison table on the five scenarios")
-    table.add_argument("--scenarios", nargs="+", help="subset of the five scenarios")
+    table.add_argument(
+        "--scenarios",
+        nargs="+",
+        help="some of the five scenarios, or scene files (docs/scenarios.md)",
+    )
     table.add_argument(
         "--successes", type=int, default=10, help="stochastic methods: successes wanted"
     )

@@ -100,3 +100,12 @@ def test_icf_run_on_a_motionbenchmaker_file(tmp_path):
     bad = run_icf("run", str(tmp_path / "nothing.yaml"), "--quiet")
     assert bad.returncode == 2 and "scene file not found" in bad.stderr
     assert "Traceback" not in bad.stderr
+
+
+def test_bench_table_cells_take_scene_files():
+    """`icf bench table --scenarios` takes files: global planners only on static ones."""
+    from icf_jax.bench.table import cells
+
+    box = str(BOX / "scene0001.yaml")
+    got = cells(["cf", "rrtconnect"], ["dynamic1", str(EXAMPLE), box])
+    assert got == [("cf", "dynamic1"), ("cf", str(EXAMPLE)), ("cf", box), ("rrtconnect", box)]

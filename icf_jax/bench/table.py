@@ -84,14 +84,19 @@ PAPER: dict[tuple[str, str], tuple[float | None, float | None, str, str]] = {
 def cells(
     methods: Sequence[str] = REACTIVE + GLOBAL, scenarios: Sequence[str] = SCENARIOS
 ) -> list[tuple[str, str]]:
-    """(method, scenario) pairs of the table: global planners on static scenes only."""
-    return [(m, s) for s in scenarios for m in methods if m not in GLOBAL or s in STATIC]
+    """(method, scenario) pairs of the table: global planners on static scenes only (a scene
+    file, ``world.scene_files``, is static when none of its obstacles moves)."""
+    from ..world.scene_files import resolve_scenario
+
+    static = {s: s in STATIC if s in SCENARIOS else not resolve_scenario(s).is_dynamic
+              for s in scenarios}  # fmt: skip
+    return [(m, s) for s in scenarios for m in methods if m not in GLOBAL or static[s]]
 
 
 def _execute(method: str, problem: str, seed: int, budget: float) -> dict[str, Any]:
-    from ..world.scenarios import load_scenario
+    from ..world.scene_files import resolve_scenario
 
-    record = run_method(method, load_scenario(problem), seed, budget)
+    record = run_method(method, resolve_scenario(problem), seed, budget)
     record["problem"] = problem
     return record
 
@@ -179,7 +184,7 @@ def plot_paths(records: Sequence[dict], pairs: Sequence[tuple[str, str]], path: 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..world.scenarios import load_scenario
+    from ..world.scene_files import resolve_scenario
 
     scenarios = list(dict.fromkeys(s for _, s in pairs))
     fig = plt.figure(figsize=(max(6.0, 4.2 * len(scenarios)), 4.6))
@@ -187,7 +192,7 @@ def plot_paths(records: Sequence[dict], pairs: Sequence[tuple[str, str]], path: 
     methods = list(dict.fromkeys(m for m, _ in pairs))
     for i, scenario in enumerate(scenarios):
         ax = fig.add_subplot(1, len(scenarios), i + 1, projection="3d")
-        sc = load_scenario(scenario)
+        sc = resolve_scenario(scenario)
         for ob in sc.obstacles:
             ax.scatter(*ob.pos, s=60 * max(ob.size[0], 0.02) / 0.02, c="0.6", alpha=0.5)
         ax.scatter(*sc.goal_pos, marker="*", s=120, c="k")
