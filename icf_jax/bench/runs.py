@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import multiprocessing
 import os
+import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -117,10 +118,21 @@ class RunLog:
 Job = tuple[str, str, int]  # method, problem name, seed
 
 
-def _worker_init() -> None:
+def _worker_init(parent: int) -> None:
+    # the watchdog first: a parent killed during the imports below is noticed too
+    threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True).start()
     from ..runtime import configure_low_latency
 
     configure_low_latency()
+
+
+def _exit_with_parent(parent: int, period: float = 0.5) -> None:
+    """End this worker once its parent is gone (a killed ``icf bench``): without it, a worker
+    ran its job to the end and took the next, for minutes, at full CPU (seen on this VM)."""
+    while True:
+        time.sleep(period)
+        if os.getppid() != parent:  # reparented: the parent is gone
+            os._exit(1)
 
 
 def run_jobs(
@@ -155,7 +167,9 @@ def run_jobs(
             finish(execute(*pending.pop(0)))
     else:
         ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init) as pool:
+        with ProcessPoolExecutor(
+            workers, mp_context=ctx, initializer=_worker_init, initargs=(os.getpid(),)
+        ) as pool:
             running: set[Future[dict[str, Any]]] = set()
             while pending or running:
                 while pending and len(running) < workers:
