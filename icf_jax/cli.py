@@ -153,6 +153,9 @@ def _run(args: argparse.Namespace) -> int:
     if args.goal is not None:
         scenario = _check_goal(scenario, args.goal)
     if args.method in GLOBAL_METHODS:
+        if args.sensor != "primitives":
+            raise ValueError(f"--sensor {args.sensor} applies to the controllers, not to the "
+                             f"global planner {args.method!r} alone")  # fmt: skip
         if overrides:
             raise ValueError(f"--set does not apply to the global planner {args.method!r}")
         result = simulate_global(scenario, args.method, time_budget=args.budget, seed=args.seed)
@@ -167,8 +170,20 @@ def _run(args: argparse.Namespace) -> int:
             overrides=overrides,
             refine=args.refine,
         )
+        sensor = None
+        if args.sensor == "camera":
+            from .world.camera import DepthSensor, cameras_from_names
+
+            cameras = cameras_from_names(args.cameras)
+            sensor = DepthSensor(scenario.obstacles, cameras, seed=args.seed,
+                                 max_obstacles=world.obstacles.capacity)  # fmt: skip
         result = simulate(
-            scenario, planner=planner, world=world, mode=args.mode, progress=not args.quiet
+            scenario,
+            planner=planner,
+            world=world,
+            mode=args.mode,
+            progress=not args.quiet,
+            sensor=sensor,
         )
     name = scenario.name.replace("/", "-")
     out = Path(args.out) if args.out else Path("out") / f"{name}-{args.method}"
@@ -393,6 +408,20 @@ def build_parser() -> argparse.ArgumentParser:
         default=0,
         metavar="N",
         help="agent planners: N optax steps on the best agent's field vectors each cycle",
+    )
+    run.add_argument(
+        "--sensor",
+        choices=("primitives", "camera"),
+        default="primitives",
+        help="what the controllers sense: the scene's surface samples (default) or simulated "
+        "depth cameras (MuJoCo rays; the judge keeps the true geometry)",
+    )
+    run.add_argument(
+        "--cameras",
+        nargs="+",
+        default=["front", "left"],
+        help="camera presets of --sensor camera: front, left, right, top, back (default: front "
+        "left)",
     )
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=_run)

@@ -39,7 +39,7 @@ from ..control import AGENT_JLA_MARGIN, ControlParams, make_params
 from ..fields.heuristics import HEURISTICS, field_vectors
 from ..robot.kinematics import forward_kinematics
 from ..world.scene import World, scene_cloud
-from .planner import Decision, Refiner, agent_decision
+from .planner import Decision, Refiner, agent_decision, sense_agents
 
 DEFAULT_PARAM_SETS: tuple[tuple[str, dict[str, float]], ...] = (
     ("base", {}),
@@ -240,6 +240,9 @@ class CFPPlanner:
     def summary(self) -> dict[str, Any]:
         out = pool_summary(self.pool, self.plan_ms)
         return out if self.refiner is None else {**out, **self.refiner.summary()}
+
+    def sense(self, world: World) -> None:
+        sense_agents(self, world)
 
     def close(self) -> None:
         pass

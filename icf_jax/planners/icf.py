@@ -55,7 +55,7 @@ from ..robot.kinematics import forward_kinematics
 from ..world.scenarios import Scenario
 from ..world.scene import World, scene_cloud
 from .cfp import EncounterSpawner, heuristic_field_sets
-from .planner import Decision, Refiner, agent_decision
+from .planner import Decision, Refiner, agent_decision, sense_agents
 
 ROOT_HEURISTICS = ("goal", "goal_line", "random", "random")
 # Plan-following agents (beyond the paper, docs/planners.md): the joints follow the latest plan,
@@ -362,6 +362,9 @@ class ICFPlanner:
             worker_restarts=self.worker.restarts if self.worker is not None else 0,
         )
         return out
+
+    def sense(self, world: World) -> None:
+        sense_agents(self, world)
 
     def close(self) -> None:
         if self.worker is not None:

@@ -20,6 +20,7 @@ from ..agents.refine import refine
 from ..agents.rollout import RobotState
 from ..control import ControlParams
 from ..robot.kinematics import end_effector_position
+from ..world.scene import World
 
 
 @dataclasses.dataclass
@@ -38,6 +39,9 @@ class Planner(Protocol):
     def update(self, state: RobotState) -> Decision: ...
 
     def summary(self) -> dict[str, Any]: ...
+
+    def sense(self, world: World) -> None:
+        """Use ``world``'s fixed cloud and index (a sensor frame) from now on."""
 
     def close(self) -> None: ...
 
@@ -60,8 +64,18 @@ class FixedPlanner:
     def summary(self) -> dict[str, Any]:
         return {}
 
+    def sense(self, world: World) -> None:
+        pass  # the real robot's controller reads the cloud from the loop's world
+
     def close(self) -> None:
         pass
+
+
+def sense_agents(planner: Any, world: World) -> None:
+    """An agent planner's :meth:`Planner.sense`: its agents, their spawner and its own world
+    take ``world``'s cloud and index (their goal and obstacles stay)."""
+    for holder in (planner, planner.pool, planner.spawner):
+        holder.world = holder.world.replace(cloud=world.cloud, index=world.index)
 
 
 def agent_decision(

@@ -46,6 +46,7 @@ from ..planners.planner import Decision, FixedPlanner, Planner
 from ..planners.reactive import reactive_params
 from ..robot.kinematics import end_effector_position
 from ..robot.so3 import rotation_error
+from ..world.camera import DepthSensor
 from ..world.mujoco_scene import Judge
 from ..world.scenarios import Scenario
 from ..world.scene import World, build_world
@@ -264,15 +265,25 @@ def simulate(
     fallback: bool = False,
     progress: bool = False,
     world: World | None = None,
+    sensor: DepthSensor | None = None,
 ) -> RunResult:
     """Run a method on ``scenario`` until success, collision, stall or the time limit.
 
     ``method`` names a reactive method (``params`` may replace its defaults); ``planner`` gives
     any planner instead (its ``name`` is reported). ``mode`` is ``lockstep`` or ``realtime``.
+    ``sensor``: the controllers (the real robot's and the agents') sense its frames, at its
+    rate, instead of the scene's surface samples (lockstep only); the judge keeps the true
+    geometry.
     """
     if mode not in MODES:
         raise ValueError(f"unknown loop mode {mode!r}; expected one of {MODES}")
+    if sensor is not None and mode != "lockstep":
+        raise ValueError("a sensor runs in lockstep mode only")
     world = world if world is not None else build_world(scenario, spacing)
+    if sensor is not None:
+        world = sensor.sensed(world, 0.0)
+        if planner is not None:
+            planner.sense(world)
     model = world.model
     if planner is None:
         if params is None:
@@ -280,12 +291,12 @@ def simulate(
         planner = FixedPlanner(params.method, params)
     state = initial_state(model, scenario.q_start, fallback)
     try:
-        return _simulate(scenario, planner, state, world, mode, fallback, progress)
+        return _simulate(scenario, planner, state, world, mode, fallback, progress, sensor)
     finally:
         planner.close()
 
 
-def _simulate(scenario, planner, state, world, mode, fallback, progress) -> RunResult:
+def _simulate(scenario, planner, state, world, mode, fallback, progress, sensor) -> RunResult:
     model = world.model
     decision = planner.start(state)
     params = decision.params
@@ -300,8 +311,10 @@ def _simulate(scenario, planner, state, world, mode, fallback, progress) -> RunR
 
         bar = tqdm(total=n_steps, desc=f"{scenario.name} {planner.name}", unit="step", leave=False)
     jax.block_until_ready(_jit_step(params, state, world))  # compile outside the timing
-    run = _lockstep if mode == "lockstep" else _realtime
-    misses = run(loop, planner, params, state, world, n_steps, bar)
+    if mode == "lockstep":
+        misses = _lockstep(loop, planner, params, state, world, n_steps, bar, sensor)
+    else:
+        misses = _realtime(loop, planner, params, state, world, n_steps, bar)
     if bar is not None:
         bar.close()
     return loop.result(planner.name, mode, planner.summary(), misses)
@@ -321,9 +334,20 @@ class LockstepRun:
     """
 
     def __init__(
-        self, loop: RunRecorder, planner: Planner, decision: Decision, state, world, n_steps
+        self,
+        loop: RunRecorder,
+        planner: Planner,
+        decision: Decision,
+        state,
+        world,
+        n_steps,
+        sensor: DepthSensor | None = None,
     ):
         self.loop, self.planner, self.world, self.n_steps = loop, planner, world, n_steps
+        self.sensor = sensor  # a new frame every 1 / rate s (the first one is in ``world``)
+        self.frame_every = (
+            0 if sensor is None else max(1, int(round(1.0 / (sensor.rate * loop.dt))))
+        )
         self.params, self.state = decision.params, state
         self.decision = decision
         self.every = int(round(planner.period / loop.dt)) if np.isfinite(planner.period) else 0
@@ -335,6 +359,10 @@ class LockstepRun:
         if self.done:
             return True
         k = self.k
+        if self.frame_every and k and k % self.frame_every == 0:
+            assert self.sensor is not None
+            self.world = self.sensor.sensed(self.world, k * self.loop.dt)
+            self.planner.sense(self.world)
         if self.every and k and k % self.every == 0:
             self.decision = self.planner.update(self.state)
             self.params, self.state = _apply(self.state, self.decision)
@@ -364,9 +392,11 @@ def start_lockstep(
     return LockstepRun(loop, planner, decision, state, world, int(round(scenario.time_limit / dt)))
 
 
-def _lockstep(loop: RunRecorder, planner: Planner, params, state, world, n_steps, bar) -> None:
+def _lockstep(
+    loop: RunRecorder, planner: Planner, params, state, world, n_steps, bar, sensor=None
+) -> None:
     decision = Decision(params, bool(state.fallback > 0.5))
-    run = LockstepRun(loop, planner, decision, state, world, n_steps)
+    run = LockstepRun(loop, planner, decision, state, world, n_steps, sensor)
     while not run.step():
         if bar is not None and run.k % 50 == 0:
             bar.update(50)

@@ -178,8 +178,9 @@ def estimate_normals(
 ) -> np.ndarray:
     """Unit normals from the k nearest neighbours (smallest principal axis).
 
-    Oriented toward ``sensor`` if given, else away from the centroid of ``points`` (use it per
-    segmented obstacle; correct for convex obstacles).
+    Oriented toward ``sensor`` if given (one position, or one per point: several cameras),
+    else away from the centroid of ``points`` (use it per segmented obstacle; correct for convex
+    obstacles).
     """
     from scipy.spatial import cKDTree
 
@@ -191,7 +192,7 @@ def estimate_normals(
     nb = pts[idx] - pts[idx].mean(axis=1, keepdims=True)
     _, vecs = np.linalg.eigh(np.einsum("nki,nkj->nij", nb, nb))
     normals = vecs[:, :, 0]
-    ref = pts - pts.mean(axis=0) if sensor is None else np.asarray(sensor)[None] - pts
+    ref = pts - pts.mean(axis=0) if sensor is None else np.asarray(sensor, float) - pts
     return normals * np.where(np.sum(normals * ref, axis=1) < 0, -1.0, 1.0)[:, None]
 
 
@@ -220,7 +221,7 @@ def cloud_from_points(
     *,
     cluster_radius: float,
     k: int = 8,
-    sensor: Float[ArrayLike, " 3"] | None = None,
+    sensor: Float[ArrayLike, "... 3"] | None = None,
     velocities: Float[ArrayLike, "n 3"] | None = None,
     dtype: jnp.dtype | type = jnp.float32,
 ) -> PointCloud:
@@ -233,8 +234,12 @@ def cloud_from_points(
     for c in range(labels.max() + 1):
         members = labels == c
         if members.sum() >= 3:
-            normals[members] = estimate_normals(pts[members], k, sensor)
-        else:  # too few points for a plane: no surface to speak of, an arbitrary (up) normal
+            at = sensor if sensor is None or np.ndim(sensor) == 1 else np.asarray(sensor)[members]
+            normals[members] = estimate_normals(pts[members], k, at)
+        elif sensor is not None:  # too few points for a plane: facing the sensor that saw it
+            to = np.broadcast_to(np.asarray(sensor, float), pts.shape)[members] - pts[members]
+            normals[members] = to / np.maximum(np.linalg.norm(to, axis=1, keepdims=True), 1e-9)
+        else:  # too few points for a plane and no sensor: an arbitrary (up) normal
             normals[members] = [0.0, 0.0, 1.0]
     vel = np.zeros_like(pts) if velocities is None else np.asarray(velocities, dtype=np.float64)
     if vel.shape != pts.shape or not np.all(np.isfinite(vel)):

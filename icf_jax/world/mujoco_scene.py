@@ -49,21 +49,7 @@ class Judge:
     def __init__(self, robot: RobotSource, obstacles: Sequence[Obstacle]):
         spec = robot.mjspec()
         self.obstacles = tuple(obstacles)
-        for i, ob in enumerate(self.obstacles):
-            body = spec.worldbody.add_body(
-                name=f"obstacle_{i}", mocap=True, pos=list(ob.pos), quat=list(ob.quat)
-            )
-            size = np.zeros(3)
-            size[: len(ob.size)] = ob.size
-            body.add_geom(
-                name=f"obstacle_{i}_{ob.name}" if ob.name else f"obstacle_{i}",
-                type=_GEOM_TYPES[ob.shape],
-                size=size,
-                # Not 0/0: URDF compilation discards geoms that collide with nothing as "visual".
-                contype=0,
-                conaffinity=1,
-                rgba=[0.8, 0.3, 0.3, 0.6],
-            )
+        add_obstacles(spec, self.obstacles)
         self.mj = spec.compile()
         # geom ids of the obstacles (one each, in order) and of the robot's colliding geoms
         self.data = mujoco.MjData(self.mj)
@@ -138,3 +124,33 @@ class Judge:
             if int(self.mj.geom_type[g]) == int(mujoco.mjtGeom.mjGEOM_SPHERE)
         ]
         return self.data.geom_xpos[sph].copy(), self.mj.geom_size[sph, 0].copy()
+
+
+def add_obstacles(spec: mujoco.MjSpec, obstacles: Sequence[Obstacle]) -> list[str]:
+    """One mocap body ``obstacle_i`` with one geom per obstacle (so obstacles can move); the
+    body names, in order."""
+    names = []
+    for i, ob in enumerate(obstacles):
+        body = spec.worldbody.add_body(
+            name=f"obstacle_{i}", mocap=True, pos=list(ob.pos), quat=list(ob.quat)
+        )
+        size = np.zeros(3)
+        size[: len(ob.size)] = ob.size
+        body.add_geom(
+            name=f"obstacle_{i}_{ob.name}" if ob.name else f"obstacle_{i}",
+            type=_GEOM_TYPES[ob.shape],
+            size=size,
+            # Not 0/0: URDF compilation discards geoms that collide with nothing as "visual".
+            contype=0,
+            conaffinity=1,
+            rgba=[0.8, 0.3, 0.3, 0.6],
+        )
+        names.append(f"obstacle_{i}")
+    return names
+
+
+def obstacle_spec(obstacles: Sequence[Obstacle]) -> tuple[mujoco.MjSpec, list[str]]:
+    """A MuJoCo scene of the obstacles alone (no robot: e.g. for a camera's rays) and the names
+    of their mocap bodies."""
+    spec = mujoco.MjSpec()
+    return spec, add_obstacles(spec, obstacles)
