@@ -275,14 +275,18 @@ class AgentPool:
         self.fresh.clear()
         return ev
 
-    def select(self, ev: Evaluation) -> int:
-        """The best agent after this cycle, switching only below ``hysteresis`` x the current."""
-        candidate = int(np.argmin(ev.cost))
+    def select(self, ev: Evaluation, allowed: list[int] | None = None) -> int:
+        """The best agent after this cycle, switching only below ``hysteresis`` x the current;
+        only among the ``allowed`` slots if given (the current one is left if it is not)."""
+        cost = ev.cost
+        if allowed is not None:
+            cost = np.where(np.isin(np.arange(len(cost)), allowed), cost, np.inf)
+        candidate = int(np.argmin(cost))
         current = self.best
-        if current is None or not ev.active[current] or not np.isfinite(ev.cost[current]):
+        if current is None or not ev.active[current] or not np.isfinite(cost[current]):
             switch = True
         else:
-            switch = ev.cost[candidate] < self.config.hysteresis * ev.cost[current]
+            switch = cost[candidate] < self.config.hysteresis * cost[current]
         if switch and candidate != current:
             self.best = candidate
             self.switches += 1

@@ -28,6 +28,7 @@ the agents carry on.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import functools
 import time
@@ -41,6 +42,7 @@ from ..agents.batch import snapshot_world
 from ..agents.pool import (
     Agent,
     AgentPool,
+    Evaluation,
     PoolConfig,
     pool_summary,
 )
@@ -51,7 +53,7 @@ from ..global_planning.extraction import Extraction, extract_field_vectors
 from ..global_planning.ompl_plan import PlanRequest, PlanResponse, obstacles_at
 from ..global_planning.timing import time_path
 from ..global_planning.worker import PlannerWorker
-from ..robot.kinematics import forward_kinematics
+from ..robot.kinematics import end_effector_position, forward_kinematics
 from ..world.scenarios import Scenario
 from ..world.scene import World, scene_cloud
 from .cfp import EncounterSpawner, heuristic_field_sets
@@ -68,6 +70,14 @@ FOLLOWERS: tuple[tuple[str, dict[str, float], dict[str, float]], ...] = (
     ("follow-pure", {"k_cf": 0.0, "k_rep": 0.0}, {"k_track_v": 10.0}),
 )
 FOLLOWED_PLANS = 2  # the followers of this many latest plans stay in the pool
+# Commitment to the plan (beyond the paper): once the end effector got less than COMMIT_PROGRESS
+# [m] closer to the goal in COMMIT_WINDOW [s] of robot time (away from the goal), only plan
+# followers whose prediction is collision-free are selected from then on (any agent while none
+# is). A 2 s prediction cannot see that a plan's detour ends at the goal while greedier agents
+# circle a local minimum: measured on MotionBenchMaker problems that stalled or timed out 4-30 cm
+# from the goal (docs/planners.md).
+COMMIT_WINDOW = 1.5
+COMMIT_PROGRESS = 0.01
 REF_DT = 0.1  # s between reference configurations
 REF_SPEED = 0.8 * DEFAULTS["v_max"]
 REF_JOINT_SPEED = 0.5
@@ -169,6 +179,8 @@ class ICFPlanner:
         self.latest_path: np.ndarray | None = None
         # the latest FOLLOWED_PLANS plans timed at REF_DT, by request number
         self.references: dict[int, _Reference] = {}
+        self.progress: collections.deque[tuple[float, float]] = collections.deque()
+        self.committed_at: float | None = None  # robot time of the commitment to the plan
 
     # -- the global planner ---------------------------------------------------------------------
     def _request(self, state: RobotState, budget: float | None = None) -> None:
@@ -305,11 +317,36 @@ class ICFPlanner:
             if due and not self.worker.busy:
                 self._request(state)
 
+    def _committed(self, state: RobotState, ev: Evaluation) -> list[int] | None:
+        """The slots selection is restricted to: the collision-free plan followers once the
+        robot has stalled away from the goal (COMMIT_WINDOW, COMMIT_PROGRESS), else None."""
+        t = float(state.t)
+        ee = np.asarray(end_effector_position(self.world.model, state.q))
+        now = float(np.linalg.norm(ee - np.asarray(self.world.goal_pos)))
+        self.progress.append((t, now))
+        slack = self.period / 2  # cycle times carry float error
+        while len(self.progress) > 1 and self.progress[1][0] <= t - COMMIT_WINDOW + slack:
+            self.progress.popleft()
+        if self.committed_at is None and self.followers and now > self.config.goal_tolerance:
+            t0, then = self.progress[0]
+            if t - t0 >= COMMIT_WINDOW - slack and then - now < COMMIT_PROGRESS:
+                self.committed_at = t
+        if self.committed_at is None:
+            return None
+        safe = [
+            i
+            for i, a in enumerate(self.pool.slots)
+            if a is not None and a.pinned and np.isfinite(ev.cost[i]) and ev.min_clearance[i] > 0.0
+        ]
+        return safe or None
+
     # -- the planner interface ------------------------------------------------------------------
     def start(self, state: RobotState) -> Decision:
         if self.worker is None:
             self.worker = PlannerWorker(seed=self.seed)
         self.pool.clear()
+        self.progress.clear()
+        self.committed_at = None
         # heuristic agents (as CFP's first ones) stay in the pool next to the plans' agents: the
         # robot has agents before the first plan arrives and when plans fail (measured: without
         # them static2 collided whenever no plan came, and in 1 of 3 PRM seeds whose field sets
@@ -341,7 +378,9 @@ class ICFPlanner:
         self._follow_from(state)
         pool.prune(np.asarray(state.q), float(state.t))
         ev = pool.evaluate(state)
-        decision = agent_decision(pool, ev, state, self.fallback, self.real_dt)
+        decision = agent_decision(
+            pool, ev, state, self.fallback, self.real_dt, self._committed(state, ev)
+        )
         self.spawner.spawn(pool, ev)
         if self.refiner is not None:
             self.refiner(pool, state)
@@ -360,6 +399,7 @@ class ICFPlanner:
             plan_results=dict(self.plans),
             planning_time_median_s=float(np.median(times)),
             worker_restarts=self.worker.restarts if self.worker is not None else 0,
+            committed_at=self.committed_at,
         )
         return out
 

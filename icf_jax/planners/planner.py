@@ -79,11 +79,17 @@ def sense_agents(planner: Any, world: World) -> None:
 
 
 def agent_decision(
-    pool: AgentPool, ev: Evaluation, state: RobotState, fallback: bool, real_dt: float
+    pool: AgentPool,
+    ev: Evaluation,
+    state: RobotState,
+    fallback: bool,
+    real_dt: float,
+    allowed: list[int] | None = None,
 ) -> Decision:
     """The decision of an agent planner after one evaluation: the best agent's parameters for
-    the real robot and the fallback's next state (``switch_fallback``)."""
-    best = pool.select(ev)
+    the real robot (among the ``allowed`` slots if given) and the fallback's next state
+    (``switch_fallback``)."""
+    best = pool.select(ev, allowed)
     ee = np.asarray(end_effector_position(pool.world.model, state.q))
     now = float(np.linalg.norm(ee - np.asarray(pool.world.goal_pos)))
     slot = pool.slots[best]
