@@ -269,3 +269,39 @@ def test_pinned_agents_are_neither_evicted_nor_pruned(static1):
         pool.best = 0
         pool.last = _evaluation([1.0, 2.0], ee=traj)
         assert pool.prune(q, 0.1) == ([] if kept else [1])
+
+
+def test_selection_among_allowed_slots(static1):
+    """``select(allowed=...)`` picks the cheapest allowed agent and leaves a current best that
+    is not allowed, whatever the hysteresis."""
+    _, world = static1
+    pool = AgentPool(world, dataclasses.replace(SMALL, capacity=3))
+    for i, v in enumerate((1.0, -1.0, 0.5)):
+        pool.add(_agent(world, v, f"a{i}"))
+    assert pool.select(_evaluation([1.0, 5.0, 9.0])) == 0
+    assert pool.select(_evaluation([1.0, 5.0, 9.0]), allowed=[1, 2]) == 1
+    assert pool.select(_evaluation([1.0, 5.0, 4.6]), allowed=[1, 2]) == 1  # hysteresis holds
+    assert pool.select(_evaluation([1.0, 5.0, 4.4]), allowed=[1, 2]) == 2
+
+
+def test_icf_commits_to_the_plan_after_a_stall(static1):
+    """ICF selects only collision-free plan followers once the end effector has come less than
+    COMMIT_PROGRESS closer to the goal in COMMIT_WINDOW s, not before."""
+    from icf_jax.agents.rollout import initial_state
+    from icf_jax.planners.icf import COMMIT_WINDOW, ICFPlanner
+
+    sc, world = static1
+    planner = ICFPlanner(world, sc, "rrtconnect", config=dataclasses.replace(SMALL, capacity=3))
+    pool = planner.pool
+    pool.add(_agent(world, 1.0, "greedy"))
+    pool.add(dataclasses.replace(_agent(world, -1.0, "follower"), pinned=True))
+    pool.add(dataclasses.replace(_agent(world, 0.5, "colliding follower"), pinned=True))
+    ev = _evaluation([1.0, 5.0, 2.0])
+    ev.min_clearance[2] = -0.01  # its prediction collides
+    moving = initial_state(world.model, sc.q_start)
+    got = []
+    for k in range(int(round(COMMIT_WINDOW / 0.1)) + 2):  # the robot stands still
+        state = moving.replace(t=jnp.asarray(0.1 * k, moving.t.dtype))
+        got.append(planner._committed(state, ev))
+    assert got[:-2] == [None] * (len(got) - 2) and got[-1] == [1]
+    assert planner.committed_at is not None and abs(planner.committed_at - COMMIT_WINDOW) < 0.11
