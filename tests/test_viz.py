@@ -334,3 +334,45 @@ def test_show_agents_draws_the_batch_and_its_field_vectors():
         server.stop()
     with pytest.raises(ValueError, match=r"ee_paths must be \(agents, T >= 2, 3\)"):
         show_agents("static1", paths[:, :1])
+
+
+@needs_chromium
+@pytest.mark.slow
+def test_motionbenchmaker_scene_file_in_view(tmp_path):
+    """`icf viz` on a MotionBenchMaker scene file: the default camera shows the robot — hiding
+    the robot layer through the browser changes thousands of pixels — and the scene's cloud."""
+    from conftest import DATA
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support import expected_conditions as ec
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    scene = DATA / "mbm" / "problems" / "bookshelf_small_panda" / "scene0001.yaml"
+    port = _free_port()
+    viz = _Viz(str(scene), "cf", port)
+    driver = None
+    try:
+        viz.wait_for(f"icf viz: http://127.0.0.1:{port}")
+        viz.wait_for("viz: frame with robot, cloud and")
+        driver = _browser()
+        driver.get(f"http://127.0.0.1:{port}")
+        WebDriverWait(driver, 60).until(ec.presence_of_element_located((By.TAG_NAME, "canvas")))
+        box = WebDriverWait(driver, 60).until(
+            ec.presence_of_element_located((By.XPATH, "//label[normalize-space()='robot']"))
+        )
+        driver.find_element(By.XPATH, "//button[.//text()='Pause']").click()  # a still scene
+        viz.wait_for("gui: pause", timeout=30)
+        time.sleep(4)
+        with_robot = _screenshot(driver, "viz_mbm_bookshelf", tmp_path)
+        assert with_robot.std() > 10, "the page is blank"
+        near_cloud = np.all(np.abs(with_robot - CLOUD_COLOR) < 40, axis=-1)
+        assert near_cloud.sum() > 200, "the shelf's point cloud is not on screen"
+        box.click()
+        viz.wait_for("layer robot False", timeout=30)
+        time.sleep(3)
+        without = _screenshot(driver, "viz_mbm_bookshelf_no_robot", tmp_path)
+        changed = np.any(np.abs(with_robot - without) > 30, axis=-1).sum()
+        assert changed > 3000, f"hiding the robot changed only {changed} pixels: not in view"
+    finally:
+        if driver is not None:
+            driver.quit()
+        viz.stop()

@@ -182,9 +182,10 @@ class Viewer:
             layers.show_agents(ev.ee_pos[active], ev.cost[active], best, ev.cp_pos[active])
             self.best_costs.append((float(state.t), float(info["best_cost"])))
             self.agent_counts.append(len(active))
-            if not self.announced:  # for scripts and tests waiting for a complete scene
-                self.announced = True
-                print(f"viz: frame with robot, cloud and {len(active)} agent paths", flush=True)
+        if not self.announced:  # for scripts and tests waiting for a complete scene
+            self.announced = True
+            paths = 0 if ev is None else int(ev.active.sum())
+            print(f"viz: frame with robot, cloud and {paths} agent paths", flush=True)
         layers.show_fields(np.asarray(run.decision.params.field))
         latest = getattr(run.planner, "latest", None)
         if latest is not None:

@@ -23,7 +23,7 @@ import viser
 from scipy.spatial.transform import Rotation
 
 from ..robot.kinematics import forward_kinematics
-from ..world.primitives import obstacle_states
+from ..world.primitives import obstacle_states, scene_signed_distance
 from ..world.scenarios import Scenario
 from ..world.scene import World, scene_cloud
 
@@ -112,8 +112,7 @@ class SceneLayers:
         scene.reset()
         scene.set_up_direction("+z")
         cam = server.initial_camera
-        cam.position = (1.5, -1.3, 1.1)
-        cam.look_at = (0.35, 0.0, 0.35)
+        cam.position, cam.look_at = framing_camera(scenario, world)
         cam.up = (0.0, 0.0, 1.0)
         scene.add_grid("/grid", width=2.0, height=2.0, cell_size=0.1)
         model = world.model
@@ -168,7 +167,8 @@ class SceneLayers:
             "/cloud",
             np.zeros((n_pts, 3), np.float32),
             CLOUD_COLOR,
-            point_size=0.012,
+            point_size=0.006,  # small round points: the surfaces stay visible through them
+            point_shape="circle",
             point_shading="flat",
         )
         goal = scene.add_frame(
@@ -283,6 +283,43 @@ class SceneLayers:
         keep = np.linalg.norm(vectors, axis=1) > 1e-6
         if keep.any():
             self.fields.points = arrow_segments(origins[keep], vectors[keep], ARROW_LENGTH)
+
+
+def framing_camera(
+    scenario: Scenario, world: World, fov_deg: float = 50.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """A camera position and look-at point that frame the robot at its start, the start and the
+    goal, from the direction (12 azimuths x 2 elevations) whose lines of sight to them cross
+    the fewest obstacles (samples inside a primitive by its exact SDF; ties: the azimuth nearest
+    the front-right view), at a distance that fits them in ``fov_deg``. So a scene never opens on
+    the back of a wall with the robot behind it."""
+    kin = forward_kinematics(world.model, jnp.asarray(scenario.q_start, world.model.dtype))
+    body = np.asarray(kin.sphere_pos, np.float64)[::4]
+    targets = np.concatenate([body, np.asarray(scenario.goal_pos)[None], np.zeros((1, 3))])
+    look = 0.5 * (targets.min(axis=0) + targets.max(axis=0))
+    radius = float(np.max(np.linalg.norm(targets - look, axis=1))) + 0.15
+    dist = radius / np.sin(np.radians(fov_deg) / 2)
+    obs = world.obstacles
+    pos0 = obstacle_states(obs, jnp.zeros((), world.model.dtype))[0]
+    best: tuple[float, float, np.ndarray] | None = None
+    for elev in (30.0, 50.0):
+        for az in np.arange(0.0, 360.0, 30.0):
+            a, e = np.radians(az), np.radians(elev)
+            d = np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
+            eye = look + dist * d
+            s = np.linspace(0.05, 0.95, 24)[None, :, None]
+            samples = eye[None, None] + s * (targets[:, None] - eye[None, None])
+            sdf = np.asarray(
+                scene_signed_distance(
+                    obs, pos0, jnp.asarray(samples.reshape(-1, 3), obs.pos0.dtype)
+                )
+            )
+            blocked = float(np.sum(sdf.min(axis=1) < 0.0)) if sdf.size else 0.0
+            turn = abs(((az - 320.0) + 180.0) % 360.0 - 180.0) + (elev - 30.0)
+            if best is None or (blocked, turn) < (best[0], best[1]):
+                best = (blocked, turn, eye)
+    assert best is not None
+    return best[2], look
 
 
 def rot_to_wxyz(r: np.ndarray) -> np.ndarray:
