@@ -55,7 +55,7 @@ def main() -> None:
     jobs = [(s, args.method, k, sensor) for s in args.scenes for sensor in args.sensors
             for k in range(args.seeds) if (s, args.method, k, sensor) not in done]  # fmt: skip
     with ThreadPoolExecutor(args.jobs) as pool, log.open("a") as f:
-        for r in pool.map(lambda j: one(*j, out), jobs):
+        for r in pool.map(lambda j: one(j[0], j[1], j[2], j[3], out), jobs):
             f.write(json.dumps(r) + "\n")
             f.flush()
             print(r, flush=True)

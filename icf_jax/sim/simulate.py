@@ -311,8 +311,9 @@ def _simulate(scenario, planner, state, world, mode, fallback, progress, sensor)
 
         bar = tqdm(total=n_steps, desc=f"{scenario.name} {planner.name}", unit="step", leave=False)
     jax.block_until_ready(_jit_step(params, state, world))  # compile outside the timing
+    misses: int | None = None
     if mode == "lockstep":
-        misses = _lockstep(loop, planner, params, state, world, n_steps, bar, sensor)
+        _lockstep(loop, planner, params, state, world, n_steps, bar, sensor)
     else:
         misses = _realtime(loop, planner, params, state, world, n_steps, bar)
     if bar is not None:

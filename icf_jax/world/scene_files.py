@@ -167,7 +167,7 @@ def _obstacle(path: Path, i: int, item: Any) -> Obstacle:
         motion = item.get("motion", {})
         if not isinstance(motion, dict):
             raise SceneFileError(f"{where}.motion: expected a mapping, got {motion!r}")
-        fields = {
+        fields: dict[str, Any] = {
             k: tuple(map(tuple, v))
             if k == "positions"
             else (tuple(v) if isinstance(v, list) else v)
