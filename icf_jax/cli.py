@@ -265,6 +265,7 @@ def _viz(args: argparse.Namespace) -> int:
         port=args.port,
         playing=not args.paused,
         urdf=args.urdf,
+        cameras=tuple(args.cameras) if args.sensor == "camera" else (),
     )
     print(f"icf viz: http://{args.host}:{viewer.port} ({args.scenario}, {args.method})", flush=True)
     if args.record:
@@ -409,20 +410,6 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="N",
         help="agent planners: N optax steps on the best agent's field vectors each cycle",
     )
-    run.add_argument(
-        "--sensor",
-        choices=("primitives", "camera"),
-        default="primitives",
-        help="what the controllers sense: the scene's surface samples (default) or simulated "
-        "depth cameras (MuJoCo rays; the judge keeps the true geometry)",
-    )
-    run.add_argument(
-        "--cameras",
-        nargs="+",
-        default=["front", "left"],
-        help="camera presets of --sensor camera: front, left, right, top, back (default: front "
-        "left)",
-    )
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=_run)
     viz = sub.add_parser("viz", help="run a planner live in the browser (viser)")
@@ -436,6 +423,21 @@ def build_parser() -> argparse.ArgumentParser:
     viz.add_argument(
         "--urdf", help="show this URDF's visual meshes (same arm), e.g. .../panda_mbm/panda.urdf"
     )
+    for p in (run, viz):
+        p.add_argument(
+            "--sensor",
+            choices=("primitives", "camera"),
+            default="primitives",
+            help="what the controllers sense: the scene's surface samples (default) or simulated "
+            "depth cameras (MuJoCo rays; the judge keeps the true geometry)",
+        )
+        p.add_argument(
+            "--cameras",
+            nargs="+",
+            default=["front", "left"],
+            help="camera presets of --sensor camera: front, left, right, top, back (default: "
+            "front left)",
+        )
     viz.set_defaults(func=_viz)
     replay = sub.add_parser("replay", help="show a recorded run (an `icf run --out` folder)")
     replay.add_argument("folder", help="folder with result.json and trajectory.npz")

@@ -376,3 +376,28 @@ def test_motionbenchmaker_scene_file_in_view(tmp_path):
         if driver is not None:
             driver.quit()
         viz.stop()
+
+
+@pytest.mark.slow
+def test_viewer_draws_what_the_cameras_see():
+    """`icf viz --sensor camera`: one frustum per camera at its pose, and the cloud drawn is
+    the camera frame's (points on the visible part of static1's ball), not the scene's surface."""
+    from icf_jax.viz.app import Viewer
+
+    v = Viewer("static1", "cf", port=0, playing=True, cameras=("front", "left"))
+    try:
+        deadline = time.monotonic() + 60
+        while v.frames < 5 and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert v.frames >= 5
+        assert [tuple(f.position) for f in v.layers.frusta] == [(1.7, 0.0, 0.9), (0.6, 1.4, 1.0)]
+        from icf_jax.world.scenarios import load_scenario
+
+        ball = load_scenario("static1").obstacles[0]
+        pts = np.asarray(v.layers.cloud.points)
+        d = np.linalg.norm(pts - np.asarray(ball.pos), axis=1) - ball.size[0]
+        assert np.max(np.abs(d)) < 0.01  # all on the ball (2 mm range noise)
+        valid = np.asarray(v.run.world.cloud.valid)
+        assert 0 < valid.sum() < 0.5 * len(valid)  # a partial view
+    finally:
+        v.stop()

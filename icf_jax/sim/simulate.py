@@ -380,9 +380,17 @@ class LockstepRun:
 
 
 def start_lockstep(
-    scenario: Scenario, planner: Planner, world: World, fallback: bool = False
+    scenario: Scenario,
+    planner: Planner,
+    world: World,
+    fallback: bool = False,
+    sensor: DepthSensor | None = None,
 ) -> LockstepRun:
-    """Start ``planner`` on ``scenario`` and return the run, ready to ``step()``."""
+    """Start ``planner`` on ``scenario`` and return the run, ready to ``step()`` (sensing
+    ``sensor``'s frames if given, as :func:`simulate`)."""
+    if sensor is not None:
+        world = sensor.sensed(world, 0.0)
+        planner.sense(world)
     model = world.model
     state = initial_state(model, scenario.q_start, fallback)
     decision = planner.start(state)
@@ -390,7 +398,8 @@ def start_lockstep(
     dt = float(decision.params.dt)
     jax.block_until_ready(_jit_step(decision.params, state, world))  # compile before timing
     loop = RunRecorder(scenario, world, dt)
-    return LockstepRun(loop, planner, decision, state, world, int(round(scenario.time_limit / dt)))
+    steps = int(round(scenario.time_limit / dt))
+    return LockstepRun(loop, planner, decision, state, world, steps, sensor)
 
 
 def _lockstep(

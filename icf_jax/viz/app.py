@@ -26,6 +26,7 @@ import viser.uplot
 from ..agents.pool import PoolConfig
 from ..planners.registry import METHODS, make_planner
 from ..sim.simulate import LockstepRun, start_lockstep
+from ..world.camera import DepthSensor, cameras_from_names
 from ..world.scenarios import SCENARIOS
 from ..world.scene import build_world
 from ..world.scene_files import resolve_scenario
@@ -49,9 +50,12 @@ class Viewer:
         agents: int = 12,
         repeat: bool = False,
         urdf: str | Path | None = None,
+        cameras: tuple[str, ...] = (),
     ):
         # visual meshes of a URDF of the same arm (loaded once; yourdfpy + viser's URDF support)
         self.urdf = None if urdf is None else load_urdf_meshes(urdf)
+        # depth cameras (presets) the controllers sense instead of the scene's surface samples
+        self.cameras = cameras_from_names(cameras) if cameras else ()
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.port = self.server.get_port()
         self.rate = rate
@@ -154,7 +158,13 @@ class Viewer:
                 method, self.world, self.scenario, pool=pool, overrides=overrides
             )
             self.method = method
-            self.run: LockstepRun = start_lockstep(self.scenario, planner, self.world)
+            sensor = None
+            if self.cameras:
+                sensor = DepthSensor(self.scenario.obstacles, self.cameras,
+                                     max_obstacles=self.world.obstacles.capacity)  # fmt: skip
+            self.run: LockstepRun = start_lockstep(
+                self.scenario, planner, self.world, sensor=sensor
+            )
             self.runs += 1
             self.trace.clear()
             self.best_costs.clear()
@@ -162,7 +172,9 @@ class Viewer:
             self._draw()
 
     def _build_scene(self) -> None:
-        self.layers = SceneLayers(self.server, self.scenario, self.world, self.urdf)
+        self.layers = SceneLayers(
+            self.server, self.scenario, self.world, self.urdf, cameras=self.cameras
+        )
         for name, box in self.g_layers.items():
             self.layers.set_visible(name, bool(box.value))
 
@@ -171,7 +183,7 @@ class Viewer:
         run, layers = self.run, self.layers
         state = run.state
         ee = layers.show_robot(state.q)
-        layers.show_world(float(state.t))
+        layers.show_world(float(state.t), run.world.cloud if self.cameras else None)
         self.trace.append(ee)
         layers.show_trace(np.asarray(self.trace))
         info = run.decision.info

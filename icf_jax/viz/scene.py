@@ -12,6 +12,7 @@ points. Each ``show_*`` method moves nodes; none creates one, so long runs keep 
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +24,8 @@ import viser
 from scipy.spatial.transform import Rotation
 
 from ..robot.kinematics import forward_kinematics
+from ..world.camera import Camera
+from ..world.cloud import PointCloud
 from ..world.primitives import obstacle_states, scene_signed_distance
 from ..world.scenarios import Scenario
 from ..world.scene import World, scene_cloud
@@ -106,6 +109,7 @@ class SceneLayers:
         scenario: Scenario,
         world: World,
         urdf: Any | None = None,
+        cameras: Sequence[Camera] = (),
     ):
         self.server, self.scenario, self.world = server, scenario, world
         scene = server.scene
@@ -162,7 +166,12 @@ class SceneLayers:
                 )
             node.wxyz = np.asarray(ob.quat)
             self.obstacles.append(node)
-        n_pts = int(world.template.valid.shape[0])
+        self.frusta = [_frustum(scene, cam) for cam in cameras]  # the depth cameras, if any
+        n_pts = max(
+            int(world.template.valid.shape[0]),
+            sum(c.width * c.height for c in cameras),  # a camera frame's capacity
+        )
+        self._cloud_size = n_pts
         self.cloud = scene.add_point_cloud(
             "/cloud",
             np.zeros((n_pts, 3), np.float32),
@@ -197,7 +206,7 @@ class SceneLayers:
             "robot meshes": [] if self.meshes is None else [self.meshes],
             "control points": [self.cps],
             "obstacles": self.obstacles,
-            "cloud": [self.cloud],
+            "cloud": [self.cloud, *self.frusta],
             "goal": [goal],
             "trace": [self.trace],
             "agents": [self.agents, self.best],
@@ -230,15 +239,20 @@ class SceneLayers:
         self._kin = kin
         return ee
 
-    def show_world(self, t: float) -> None:
-        """Obstacles and point cloud at time ``t`` [s]."""
+    def show_world(self, t: float, cloud: PointCloud | None = None) -> None:
+        """Obstacles and point cloud at time ``t`` [s] (``cloud``: what a sensor sees instead
+        of the scene's surface samples)."""
         tt = jnp.asarray(t)
         pos = np.asarray(self._obstacle_pos(tt))
         for i, node in enumerate(self.obstacles):
             node.position = pos[i]
-        cloud = self._cloud(tt)
+        cloud = self._cloud(tt) if cloud is None else cloud
         pts = np.array(cloud.points, np.float32)
+        if len(pts) < self._cloud_size:  # one node size: padding rows repeat a point
+            pts = np.concatenate([pts, np.repeat(pts[:1], self._cloud_size - len(pts), 0)])
         valid = np.asarray(cloud.valid)
+        if len(valid) < self._cloud_size:
+            valid = np.concatenate([valid, np.zeros(self._cloud_size - len(valid), bool)])
         if valid.any():  # padding rows drawn on top of a real point (fixed node size)
             pts[~valid] = pts[valid][0]
         self.cloud.points = pts
@@ -283,6 +297,28 @@ class SceneLayers:
         keep = np.linalg.norm(vectors, axis=1) > 1e-6
         if keep.any():
             self.fields.points = arrow_segments(origins[keep], vectors[keep], ARROW_LENGTH)
+
+
+def _frustum(scene: Any, cam: Camera) -> Any:
+    """A camera's frustum at its pose: viser draws it looking along +z of its frame with +y
+    down the image (OpenCV's camera convention)."""
+    rays = cam.rays().reshape(cam.height, cam.width, 3)
+    forward = rays.mean(axis=(0, 1))
+    forward /= np.linalg.norm(forward)
+    down = rays[-1, cam.width // 2] - rays[0, cam.width // 2]
+    down -= forward * (down @ forward)
+    down /= np.linalg.norm(down)
+    right = np.cross(down, forward)
+    rot = np.stack([right, down, forward], axis=1)  # columns: the frame's x, y, z in the world
+    return scene.add_camera_frustum(
+        f"/cameras/{cam.name}",
+        fov=float(np.radians(cam.fov_y)),
+        aspect=cam.width / cam.height,
+        scale=0.15,
+        color=(30, 144, 255),
+        wxyz=rot_to_wxyz(rot),
+        position=np.asarray(cam.pos, float),
+    )
 
 
 def framing_camera(
