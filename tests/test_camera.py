@@ -113,10 +113,11 @@ def test_cfp_runs_on_what_the_cameras_see():
     world = build_world(sc)
     planner = make_planner("cfp", world, sc)
     sensor = DepthSensor(sc.obstacles, cameras_from_names(["front", "left"]), max_obstacles=1)
+    before = sim._jit_step._cache_size()  # other tests of this process compiled other worlds
     res = sim.simulate(sc, planner=planner, world=world, sensor=sensor)
     assert res.success, res.summary()
     agents_cloud = planner.pool.world.cloud
     assert agents_cloud is not None and agents_cloud.points.shape[0] == sensor.capacity
     visible = int(np.asarray(agents_cloud.valid).sum())
     assert 0 < visible < sensor.capacity  # what two cameras see of the ball, not its surface
-    assert sim._jit_step._cache_size() <= 2  # the template world and the camera worlds
+    assert sim._jit_step._cache_size() - before <= 1  # one compilation for every frame
