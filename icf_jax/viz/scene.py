@@ -302,21 +302,13 @@ class SceneLayers:
 def _frustum(scene: Any, cam: Camera) -> Any:
     """A camera's frustum at its pose: viser draws it looking along +z of its frame with +y
     down the image (OpenCV's camera convention)."""
-    rays = cam.rays().reshape(cam.height, cam.width, 3)
-    forward = rays.mean(axis=(0, 1))
-    forward /= np.linalg.norm(forward)
-    down = rays[-1, cam.width // 2] - rays[0, cam.width // 2]
-    down -= forward * (down @ forward)
-    down /= np.linalg.norm(down)
-    right = np.cross(down, forward)
-    rot = np.stack([right, down, forward], axis=1)  # columns: the frame's x, y, z in the world
     return scene.add_camera_frustum(
         f"/cameras/{cam.name}",
         fov=float(np.radians(cam.fov_y)),
         aspect=cam.width / cam.height,
         scale=0.15,
         color=(30, 144, 255),
-        wxyz=rot_to_wxyz(rot),
+        wxyz=rot_to_wxyz(cam.axes()),
         position=np.asarray(cam.pos, float),
     )
 

@@ -80,9 +80,9 @@ class Camera:
             if not (ok and math.isfinite(getattr(self, key))):
                 raise ObstacleError(f"camera {self.name!r}: {key} = {getattr(self, key)}; {want}")
 
-    def rays(self) -> np.ndarray:
-        """Unit ray directions (height x width, 3) in the world frame, row-major from the top
-        left pixel."""
+    def axes(self) -> np.ndarray:
+        """The camera frame in the world (3 x 3, columns: image right, image down, forward; the
+        OpenCV camera convention)."""
         forward = np.subtract(self.target, self.pos).astype(np.float64)
         forward /= np.linalg.norm(forward)
         up = np.array([0.0, 0.0, 1.0])
@@ -90,7 +90,12 @@ class Camera:
             up = np.array([1.0, 0.0, 0.0])
         right = np.cross(forward, up)
         right /= np.linalg.norm(right)
-        down = np.cross(forward, right)
+        return np.stack([right, np.cross(forward, right), forward], axis=1)
+
+    def rays(self) -> np.ndarray:
+        """Unit ray directions (height x width, 3) in the world frame, row-major from the top
+        left pixel."""
+        right, down, forward = self.axes().T
         half_h = math.tan(math.radians(self.fov_y) / 2)
         half_w = half_h * self.width / self.height
         u = (np.arange(self.width) + 0.5) / self.width * 2 - 1
