@@ -10,9 +10,15 @@ the goal was reached, 1 if the run ended otherwise (collision, stall, timeout), 
 from __future__ import annotations
 
 import argparse
+import math
+import os
+import signal
 import sys
+import tempfile
+import threading
 import time
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -86,16 +92,75 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _low_latency() -> None:
+    """The low-latency CPU settings (``icf_jax.runtime``) for this command; where ``main`` is
+    called in a process that has computed with JAX already (a notebook, the tests), that
+    process's settings stay."""
+    from .runtime import configure_low_latency
+
+    try:
+        configure_low_latency()
+    except RuntimeError:
+        pass
+
+
+def _integer(lo: int, hi: int | None = None):
+    """An argparse type: an integer in [lo, hi] (one line naming the value otherwise)."""
+    want = f"an integer >= {lo}" if hi is None else f"an integer in {lo}..{hi}"
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {want}, got {text!r}") from None
+        if v < lo or (hi is not None and v > hi):
+            raise argparse.ArgumentTypeError(f"expected {want}, got {text!r}")
+        return v
+
+    return parse
+
+
+def _seconds(hi: float):
+    """An argparse type: a finite duration in (0, hi] seconds."""
+
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            v = math.nan
+        if not (math.isfinite(v) and 0 < v <= hi):
+            raise argparse.ArgumentTypeError(f"expected seconds in (0, {hi:g}], got {text!r}")
+        return v
+
+    return parse
+
+
+def _writable(folder: str | os.PathLike[str], what: str) -> Path:
+    """``folder``, created if needed and checked writable before any work starts (a run's
+    result is not lost at the end for a bad ``--out``)."""
+    path = Path(folder)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path, prefix=".write-check-"):
+            pass
+    except OSError as err:
+        raise ValueError(f"{what} {str(folder)!r}: cannot write there ({err.strerror})") from None
+    return path
+
+
 def _parse_overrides(items: Sequence[str]) -> dict[str, float]:
+    from .control import check_param
+
     out = {}
     for item in items:
         name, sep, value = item.partition("=")
         if not sep:
             raise ValueError(f"--set expects NAME=VALUE, got {item!r}")
         try:
-            out[name] = float(value)
+            float(value)
         except ValueError:
             raise ValueError(f"--set {name}: {value!r} is not a number") from None
+        out[name] = check_param(name, value)
     return out
 
 
@@ -131,11 +196,7 @@ def _check_goal(scenario, goal):
 
 
 def _run(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from .runtime import configure_low_latency
-
-    configure_low_latency()  # before any computation: per-command latency (icf_jax.runtime)
+    _low_latency()
 
     from .planners.registry import GLOBAL_METHODS, METHODS, make_planner
     from .sim.open_loop import simulate_global
@@ -152,6 +213,8 @@ def _run(args: argparse.Namespace) -> int:
     overrides = _parse_overrides(args.set)
     if args.goal is not None:
         scenario = _check_goal(scenario, args.goal)
+    name = scenario.name.replace("/", "-")
+    out = _writable(args.out or Path("out") / f"{name}-{args.method}", "--out")
     if args.method in GLOBAL_METHODS:
         if args.sensor != "primitives":
             raise ValueError(f"--sensor {args.sensor} applies to the controllers, not to the "
@@ -185,8 +248,6 @@ def _run(args: argparse.Namespace) -> int:
             progress=not args.quiet,
             sensor=sensor,
         )
-    name = scenario.name.replace("/", "-")
-    out = Path(args.out) if args.out else Path("out") / f"{name}-{args.method}"
     path = result.save(out)
     rows = [
         ("scenario", scenario.name),
@@ -242,20 +303,23 @@ def _run(args: argparse.Namespace) -> int:
     width = max(len(k) for k, _ in rows)
     for key, value in rows:
         print(f"{key:<{width}}  {value}")
+    if result.reason == "interrupted":
+        print(f"icf: interrupted at t = {result.duration:.2f} s; the run so far is in {path}",
+              file=sys.stderr)  # fmt: skip
+        return 130
     return 0 if result.success else 1
 
 
 def _viz(args: argparse.Namespace) -> int:
     from .planners.registry import METHODS
-    from .runtime import configure_low_latency
     from .world.scene_files import resolve_scenario
 
-    configure_low_latency()
+    _low_latency()
     resolve_scenario(args.scenario)  # a bad name or file: one message before the server starts
     if args.method not in METHODS:
         raise ValueError(f"unknown method {args.method!r}; expected one of {sorted(METHODS)}")
-    if not 0 < args.port < 65536:
-        raise ValueError(f"--port must be in 1..65535, got {args.port}")
+    if args.record:
+        _writable(Path(args.record).parent, "--record")
     from .viz.app import Viewer
 
     viewer = Viewer(
@@ -285,18 +349,13 @@ def _serve(stop) -> int:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from .runtime import configure_low_latency
-
-    configure_low_latency()
-    if args.jobs < 1:
-        raise ValueError(f"--jobs must be >= 1, got {args.jobs}")
-    if not args.budget > 0:
-        raise ValueError(f"--budget must be > 0 s, got {args.budget}")
+    _low_latency()
+    args.out = str(_writable(args.out or f"out/bench-{args.suite}", "--out"))
     if args.suite == "table":
         from .bench.table import GLOBAL, REACTIVE, SCENARIOS, bench_table
 
         report = bench_table(
-            args.out or "out/bench-table",
+            args.out,
             methods=args.methods or REACTIVE + GLOBAL,
             scenarios=args.scenarios or SCENARIOS,
             successes=args.successes,
@@ -314,7 +373,7 @@ def _bench(args: argparse.Namespace) -> int:
             args.n,
             args.seed,
             methods=args.methods or RANDOM_METHODS,
-            out=args.out or "out/bench-random",
+            out=args.out,
             time_limit=args.time_limit,
             budget=args.budget,
             workers=args.jobs,
@@ -331,7 +390,7 @@ def _bench(args: argparse.Namespace) -> int:
             sample=args.sample,
             seed=args.seed,
             urdf=args.urdf,
-            out=args.out or "out/bench-mbm",
+            out=args.out,
             budget=args.budget,
             workers=args.jobs,
         )
@@ -341,8 +400,8 @@ def _bench(args: argparse.Namespace) -> int:
 
 
 def _replay(args: argparse.Namespace) -> int:
-    if not 0 < args.port < 65536:
-        raise ValueError(f"--port must be in 1..65535, got {args.port}")
+    if args.record:
+        _writable(Path(args.record).parent, "--record")
     from .viz.replay import RunReplay, load_run
 
     run = load_run(args.folder)
@@ -380,14 +439,17 @@ def build_parser() -> argparse.ArgumentParser:
         "alone (static scenes): prm, rrtstar, rrtconnect (default: cf)",
     )
     run.add_argument(
-        "--budget", type=float, default=5.0, help="planning time of a global planner alone [s]"
+        "--budget",
+        type=_seconds(3600),
+        default=5.0,
+        help="planning time of a global planner alone [s]",
     )
     run.add_argument(
         "--mode",
         default="lockstep",
         help="lockstep (simulated time, deterministic; default) or realtime (wall clock)",
     )
-    run.add_argument("--seed", type=int, default=0, help="seed of the random heuristics")
+    run.add_argument("--seed", type=_integer(0), default=0, help="seed of the random heuristics")
     run.add_argument("--out", help="output folder (default: out/SCENARIO-METHOD)")
     run.add_argument(
         "--goal",
@@ -405,7 +467,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument(
         "--refine",
-        type=int,
+        type=_integer(0, 1000),
         default=0,
         metavar="N",
         help="agent planners: N optax steps on the best agent's field vectors each cycle",
@@ -416,10 +478,10 @@ def build_parser() -> argparse.ArgumentParser:
     viz.add_argument("scenario", help=scenario_help)
     viz.add_argument("--method", default="cfp", help="any method of `icf run` (default: cfp)")
     viz.add_argument("--host", default="127.0.0.1")
-    viz.add_argument("--port", type=int, default=8080)
+    viz.add_argument("--port", type=_integer(1, 65535), default=8080)
     viz.add_argument("--paused", action="store_true", help="start paused")
     viz.add_argument("--record", help="first write a .viser recording of --seconds to this file")
-    viz.add_argument("--seconds", type=float, default=5.0, help="length of --record [s]")
+    viz.add_argument("--seconds", type=_seconds(3600), default=5.0, help="length of --record [s]")
     viz.add_argument(
         "--urdf", help="show this URDF's visual meshes (same arm), e.g. .../panda_mbm/panda.urdf"
     )
@@ -442,7 +504,7 @@ def build_parser() -> argparse.ArgumentParser:
     replay = sub.add_parser("replay", help="show a recorded run (an `icf run --out` folder)")
     replay.add_argument("folder", help="folder with result.json and trajectory.npz")
     replay.add_argument("--host", default="127.0.0.1")
-    replay.add_argument("--port", type=int, default=8080)
+    replay.add_argument("--port", type=_integer(1, 65535), default=8080)
     replay.add_argument("--urdf", help="show this URDF's visual meshes (same arm)")
     replay.add_argument("--record", help="write the whole run as a .viser recording first")
     replay.set_defaults(func=_replay)
@@ -455,24 +517,31 @@ def build_parser() -> argparse.ArgumentParser:
         help="some of the five scenarios, or scene files (docs/scenarios.md)",
     )
     table.add_argument(
-        "--successes", type=int, default=10, help="stochastic methods: successes wanted"
+        "--successes", type=_integer(1), default=10, help="stochastic methods: successes wanted"
     )
     table.add_argument(
-        "--max-attempts", type=int, default=15, help="stochastic methods: cap on runs per cell"
+        "--max-attempts",
+        type=_integer(1),
+        default=15,
+        help="stochastic methods: cap on runs per cell",
     )
     rnd = suites.add_parser("random", help="randomized scenarios from the generator")
-    rnd.add_argument("--n", type=int, default=200, help="number of scenarios")
-    rnd.add_argument("--seed", type=int, default=0, help="first generator seed")
-    rnd.add_argument("--time-limit", type=float, default=60.0, help="per run [s]")
+    rnd.add_argument("--n", type=_integer(1), default=200, help="number of scenarios")
+    rnd.add_argument("--seed", type=_integer(0), default=0, help="first generator seed")
+    rnd.add_argument("--time-limit", type=_seconds(3600), default=60.0, help="per run [s]")
     rnd.add_argument(
-        "--refine", type=int, default=0, metavar="N", help="agent planners refine (optax steps)"
+        "--refine",
+        type=_integer(0, 1000),
+        default=0,
+        metavar="N",
+        help="agent planners refine (optax steps)",
     )
     mbm = suites.add_parser("mbm", help="MotionBenchMaker problems (folder of families)")
     mbm.add_argument("path", help="folder of problem families, e.g. ../shared/data/mbm/problems")
     pick = mbm.add_mutually_exclusive_group()
-    pick.add_argument("--first", type=int, default=10, help="first N problems per family")
-    pick.add_argument("--sample", type=int, help="N problems per family drawn with --seed")
-    mbm.add_argument("--seed", type=int, default=0, help="seed of --sample")
+    pick.add_argument("--first", type=_integer(1), default=10, help="first N problems per family")
+    pick.add_argument("--sample", type=_integer(1), help="N problems per family drawn with --seed")
+    mbm.add_argument("--seed", type=_integer(0), default=0, help="seed of --sample")
     mbm.add_argument(
         "--urdf",
         help="robot URDF (default: panda_mbm/panda_spherized.urdf beside PATH or above it)",
@@ -480,32 +549,51 @@ def build_parser() -> argparse.ArgumentParser:
     for p in (table, rnd, mbm):
         p.add_argument("--methods", nargs="+", help="methods to run (default: the suite's)")
         p.add_argument("--out", help="output folder (default: out/bench-SUITE)")
-        p.add_argument("--jobs", type=int, default=1, help="parallel worker processes")
         p.add_argument(
-            "--budget", type=float, default=0.5, help="planning time of global planners [s]"
+            "--jobs", type=_integer(1, 1024), default=1, help="parallel worker processes"
+        )
+        p.add_argument(
+            "--budget",
+            type=_seconds(3600),
+            default=0.5,
+            help="planning time of global planners [s]",
         )
     bench.set_defaults(func=_bench)
     demo = sub.add_parser("demo", help="kinematics demo on the embedded Panda (or --model)")
     demo.add_argument(
         "--model", help="MJCF or URDF file with an 'ee' site (default: embedded Panda)"
     )
-    demo.add_argument("--batch", type=int, default=1024, help="batch size for the vmap timing")
+    demo.add_argument(
+        "--batch", type=_integer(1, 1 << 20), default=1024, help="batch size for the vmap timing"
+    )
     demo.set_defaults(func=_demo)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if getattr(args, "batch", 1) < 1:
-        print(f"icf: error: --batch must be >= 1, got {args.batch}", file=sys.stderr)
-        return 2
     from .robot.model import RobotModelError
 
+    # SIGTERM (a scheduler, `kill`) ends a command as Ctrl-C does: cleanly, results kept
+    # (only from the main thread; restored on return, for callers such as tests)
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _interrupt) if main_thread else None
     try:
         return int(args.func(args))
     except (RobotModelError, FileNotFoundError, ValueError) as err:
         print(f"icf: error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("icf: interrupted (finished runs are kept; a bench resumes where it stopped)",
+              file=sys.stderr)  # fmt: skip
+        return 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt
 
 
 if __name__ == "__main__":

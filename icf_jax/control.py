@@ -29,6 +29,7 @@ applies to the circular-field laws; APF uses the plain attraction (k_vlc = 1), a
 
 from __future__ import annotations
 
+import math
 import operator
 from functools import reduce
 
@@ -129,7 +130,56 @@ DEFAULTS = dict(
     k_track=64.0,
     k_track_v=0.0,
 )
+MEASURED_SPEED_BOUND = 10.0  # x dq_max: beyond it a measured joint speed is not physical
 REF_WAYPOINTS = 32  # configurations in a plan-following reference (static shape)
+
+# The accepted range of every parameter: (low, high, low included). One table for the Python API
+# (make_params), `icf run --set` and the viewer's sliders. The bounds are the physically
+# meaningful ones, wide enough for any tuning (e.g. dt up to 0.1 s: a slower loop is no longer
+# a control rate; lengths up to 1 m: the range-culling index is built for d_range <= 0.25 m by
+# default and grows with it); a value outside is a one-line ValueError naming it.
+PARAM_RANGES: dict[str, tuple[float, float, bool]] = dict(
+    dt=(0.0, 0.1, False),  # s
+    v_max=(0.0, 2.0, False),  # m/s
+    w_max=(0.0, 10.0, False),  # rad/s
+    v_min=(0.0, 1.0, True),  # m/s
+    xi=(0.0, 1.0, True),  # m
+    k_p=(0.0, 1e3, True),
+    k_v=(0.0, 1e3, False),
+    k_p_rot=(0.0, 1e3, True),
+    k_v_rot=(0.0, 1e3, False),
+    k_cf=(0.0, 100.0, True),
+    d_range=(0.0, 1.0, False),  # m
+    alpha=(0.0, 50.0, True),
+    beta=(0.0, 1e3, True),  # 1/m
+    k_rep=(0.0, 1e3, True),
+    tau=(0.0, 10.0, False),  # s
+    apf_eta=(0.0, 10.0, True),
+    apf_rho_0=(0.0, 1.0, False),  # m
+    k_jla=(0.0, 1e3, True),
+    jla_margin=(0.0, 1.0, True),  # rad
+    lambda_0=(0.0, 10.0, True),
+    m_0=(0.0, 1.0, True),
+    k_ns=(0.0, 100.0, True),
+    k_posture=(0.0, 100.0, True),
+    k_track=(0.0, 1e4, True),
+    k_track_v=(0.0, 1e3, True),
+)
+
+
+def check_param(name: str, value: float | str) -> float:
+    """``value`` as a float if it is in ``PARAM_RANGES[name]``, else a ValueError naming both."""
+    if name not in PARAM_RANGES:
+        raise ValueError(f"unknown parameter {name!r}; known: {sorted(PARAM_RANGES)}")
+    lo, hi, closed = PARAM_RANGES[name]
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"parameter {name} = {value!r} is not a number") from None
+    if not (math.isfinite(v) and (v >= lo if closed else v > lo) and v <= hi):
+        raise ValueError(f"parameter {name} = {value!r} is outside {'[' if closed else '('}"
+                         f"{lo:g}, {hi:g}]")  # fmt: skip
+    return v
 
 
 def make_params(
@@ -141,12 +191,9 @@ def make_params(
     unknown = set(overrides) - set(DEFAULTS)
     if unknown:
         raise ValueError(f"unknown parameters {sorted(unknown)}; known: {sorted(DEFAULTS)}")
-    values = {**DEFAULTS, **overrides}
-    for name, v in values.items():
-        if not jnp.isfinite(v) or v < 0:
-            raise ValueError(f"parameter {name} = {v} must be finite and >= 0")
-    if values["dt"] <= 0 or values["v_max"] <= 0 or values["k_v"] <= 0 or values["k_v_rot"] <= 0:
-        raise ValueError("dt, v_max, k_v and k_v_rot must be > 0")
+    values = {**DEFAULTS, **{k: check_param(k, v) for k, v in overrides.items()}}
+    if values["v_min"] > values["v_max"]:
+        raise ValueError(f"parameter v_min = {values['v_min']} exceeds v_max = {values['v_max']}")
     field = jnp.zeros((1 + model.num_cps, max(num_obstacles, 1), 3), model.dtype).at[..., 2].set(1)
     scalars = {k: jnp.asarray(v, dtype=model.dtype) for k, v in values.items()}
     posture = jnp.zeros(model.num_joints, model.dtype)
@@ -329,6 +376,10 @@ def control_command(
     radius and no neighbour list overflows (``Command.overflow``).
     """
     p = params
+    # the measured velocity within a physical bound (10 x the joint limits; the public
+    # Controller rejects more): an absurd dq would overflow float32 in J dq and give NaN
+    bound = MEASURED_SPEED_BOUND * model.dq_max
+    dq = jnp.clip(dq, -bound, bound)
     kin = forward_kinematics(model, q)
     jac = jacobians(model, kin)
     twist = jac.ee @ dq

@@ -101,7 +101,7 @@ def test_mbm_suite_one_problem_per_family(tmp_path):
 @pytest.mark.slow
 def test_cli_bench_errors(tmp_path):
     bad = run_icf("bench", "random", "--n", "0", "--out", str(tmp_path))
-    assert bad.returncode == 2 and "--n must be >= 1, got 0" in bad.stderr
+    assert bad.returncode == 2 and "--n: expected an integer >= 1, got '0'" in bad.stderr
     bad = run_icf("bench", "table", "--methods", "nope", "--out", str(tmp_path))
     assert bad.returncode == 2 and "unknown method 'nope'" in bad.stderr
     bad = run_icf("bench", "mbm", str(tmp_path / "missing"), "--out", str(tmp_path))

@@ -19,7 +19,7 @@ def test_demo_prints_home_pose_and_timing():
     ("args", "message"),
     [
         (("demo", "--model", "/no/such/arm.xml"), "robot model file not found: '/no/such/arm.xml'"),
-        (("demo", "--batch", "0"), "--batch must be >= 1, got 0"),
+        (("demo", "--batch", "0"), "argument --batch: expected an integer in 1..1048576, got '0'"),
     ],
 )
 @pytest.mark.slow

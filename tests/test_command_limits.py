@@ -62,7 +62,13 @@ finite = st.floats(-1e6, 1e6, allow_nan=False)
     offset=st.lists(st.floats(-0.5, 0.5, width=32), min_size=7, max_size=7),
     absurd=st.integers(-1, 6),
     value=finite,
-    dq=st.lists(st.floats(-50.0, 50.0, width=32), min_size=7, max_size=7),
+    # measured velocities up to absurd finite ones (1e30 rad/s gave a FloatingPointError: J dq
+    # overflowed float32)
+    dq=st.lists(
+        st.one_of(st.floats(-50.0, 50.0, width=32), st.sampled_from([1e30, -1e30, 3e38])),
+        min_size=7,
+        max_size=7,
+    ),
     method=st.sampled_from(["cf", "apf"]),
 )
 def test_command_is_finite_and_within_limits(setup, offset, absurd, value, dq, method):

@@ -207,7 +207,7 @@ def test_icf_run_writes_result_and_reports(tmp_path):
         (("run", "dynamic1", "--method", "prm"), "global planners alone run open loop"),
         (("run", "static1", "--goal", "2", "0", "0.5"), "outside the workspace"),
         (("run", "static1", "--set", "k_cf=abc"), "is not a number"),
-        (("run", "static1", "--set", "dt=-1"), "must be finite and >= 0"),
+        (("run", "static1", "--set", "dt=-1"), "parameter dt = '-1' is outside (0, 0.1]"),
     ],
 )
 @pytest.mark.slow

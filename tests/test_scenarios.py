@@ -73,15 +73,23 @@ def test_random_scenarios_are_seeded_and_feasible():
 @pytest.mark.slow
 @needs_shared
 def test_all_mbm_problems_load_with_collision_free_starts():
+    """299 of the 300 shared problems load (start and goal within the joint ranges and free);
+    table_pick 0041's goal puts link 7 3.6 mm into an object with this spherized robot: refused
+    as bad input, not run as a certain failure."""
     robot = mbm_panda(PANDA_URDF)
     count = 0
     for family in ("box_panda", "table_pick_panda", "bookshelf_small_panda"):
         for scene, request in mbm_problem_files(SHARED_MBM / family):
+            if scene.name == "scene0041.yaml" and family == "table_pick_panda":
+                why = "request0041.yaml: goal configuration collides: panda_link7/geom10"
+                with pytest.raises(MBMError, match=why):
+                    load_mbm_problem(scene, request, robot)
+                continue
             problem = load_mbm_problem(scene, request, robot)
             clearance = Judge(robot, problem.obstacles).clearance(problem.q_start)
             assert not clearance.colliding, (problem.name, clearance)
             count += 1
-    assert count == 300
+    assert count == 299
 
 
 def test_mbm_round_trip_of_a_hand_checked_example():

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from .._files import atomic_write_text
 from ..world.scenarios import Scenario
 from .report import device_description
 
@@ -71,6 +72,8 @@ def run_method(
     else:
         known = sorted(METHODS) + sorted(GLOBAL_METHODS)
         raise ValueError(f"unknown method {method!r}; expected one of {known}")
+    if result.reason == "interrupted":  # Ctrl-C / SIGTERM mid-run: not a result to record
+        raise KeyboardInterrupt
     record = result.summary()
     if refine:
         record["method"] = f"{method}+refine{refine}"
@@ -87,20 +90,51 @@ def run_method(
 
 
 class RunLog:
-    """A JSON-lines file of run records, keyed by ``(method, problem, seed)``."""
+    """A JSON-lines file of run records, keyed by ``(method, problem, seed)``.
+
+    Records are appended whole (one ``write`` of one line, flushed and synced). A log damaged by
+    a killed writer or a full disk (a cut last line, a line that is not a record) is repaired on
+    open: the damaged lines go to ``<log>.damaged`` and the log is rewritten atomically with the
+    whole records, with a message saying what was kept; the runs of the damaged lines are run
+    again on resume, and a record seen twice is kept once."""
 
     def __init__(self, path: str | os.PathLike[str]):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.records: list[dict[str, Any]] = []
         if self.path.exists():
-            for n, line in enumerate(self.path.read_text().splitlines(), 1):
-                if not line.strip():
-                    continue
-                try:
-                    self.records.append(json.loads(line))
-                except json.JSONDecodeError as e:  # a run cut off mid-write: drop it, say so
-                    print(f"{self.path}:{n}: skipping a truncated record ({e.msg})")
+            self._load()
+
+    def _load(self) -> None:
+        text = self.path.read_text(errors="replace")
+        damaged: list[str] = []
+        seen: set[tuple[str, str, int]] = set()
+        duplicates = 0
+        for line in text.splitlines():
+            if not line.strip():
+                continue
+            try:
+                record = json.loads(line)
+                key = self.key(record)
+            except (json.JSONDecodeError, KeyError, TypeError, ValueError):
+                damaged.append(line)
+                continue
+            if key in seen:
+                duplicates += 1
+                continue
+            seen.add(key)
+            self.records.append(record)
+        if damaged or duplicates or (text and not text.endswith("\n")):
+            if damaged:
+                with open(f"{self.path}.damaged", "a") as f:
+                    f.write("".join(x + "\n" for x in damaged))
+            body = "".join(json.dumps(r) + "\n" for r in self.records)
+            atomic_write_text(self.path, body)
+            print(
+                f"{self.path}: repaired: kept {len(self.records)} whole records, moved "
+                f"{len(damaged)} damaged line(s) to {self.path.name}.damaged, dropped "
+                f"{duplicates} duplicate(s); their runs will be run again"
+            )
 
     @staticmethod
     def key(record: dict[str, Any]) -> tuple[str, str, int]:
@@ -110,9 +144,12 @@ class RunLog:
         return {self.key(r) for r in self.records}
 
     def append(self, record: dict[str, Any]) -> None:
-        self.records.append(record)
+        line = json.dumps(record) + "\n"
         with self.path.open("a") as f:
-            f.write(json.dumps(record) + "\n")
+            f.write(line)
+            f.flush()
+            os.fsync(f.fileno())
+        self.records.append(record)
 
 
 Job = tuple[str, str, int]  # method, problem name, seed

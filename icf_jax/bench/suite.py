@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from .._files import atomic_write_text
 from .report import run_report
 from .runs import CAUSES, RunLog, run_jobs, run_method
 
@@ -148,8 +149,8 @@ def bench_random(
         f"--time-limit {time_limit} --jobs {workers}" + (f" --refine {refine}" if refine else "")
     )
     report = {**run_report(command, t0, records), "rows": rows}
-    (out / "random.md").write_text(markdown(rows) + "\n")
-    (out / "random.json").write_text(json.dumps(report, indent=1) + "\n")
+    atomic_write_text(out / "random.md", markdown(rows) + "\n")
+    atomic_write_text(out / "random.json", json.dumps(report, indent=1) + "\n")
     return report
 
 
@@ -161,17 +162,21 @@ def _mbm_robot(urdf: str):
     return mbm_panda(urdf)
 
 
-def _mbm_job(
-    method: str, problem: str, seed: int, root: str, urdf: str, budget: float
-) -> dict[str, Any]:
+def _mbm_scenario(root: str, problem: str, urdf: str):
     from ..world.mbm import load_mbm_problem
 
     family, number = problem.split("/")
     folder = Path(root) / family
     scene = folder / f"{number}.yaml"
     request = folder / f"{number.replace('scene', 'request', 1)}.yaml"
-    scenario = load_mbm_problem(scene, request, _mbm_robot(urdf))
-    record = run_method(method, scenario, seed, budget)
+    return load_mbm_problem(scene, request, _mbm_robot(urdf))
+
+
+def _mbm_job(
+    method: str, problem: str, seed: int, root: str, urdf: str, budget: float
+) -> dict[str, Any]:
+    family = problem.split("/", maxsplit=1)[0]
+    record = run_method(method, _mbm_scenario(root, problem, urdf), seed, budget)
     record.update(problem=problem, family=family)
     return record
 
@@ -235,6 +240,17 @@ def bench_mbm(
         for fam, files in zip(families, chosen_files, strict=True)
         if i < len(files)
     ]
+    # bad problems (a start or goal outside the joint ranges or in collision with this robot's
+    # collision model) are input errors, not method failures: left out, and said so
+    invalid = {}
+    for p in problems:
+        try:
+            _mbm_scenario(str(root), p, str(urdf))
+        except MBMError as err:
+            invalid[p] = str(err)
+    for why in invalid.values():
+        print(f"left out (invalid problem): {why}")
+    problems = [p for p in problems if p not in invalid]
     out = Path(out)
     log = RunLog(out / "runs.jsonl")
     done = log.done()
@@ -250,10 +266,11 @@ def bench_mbm(
     report = {
         **run_report(command, t0, records),
         "families": [f.name for f in families],
+        "invalid_problems": invalid,
         "rows": rows,
         "overall": overall,
     }
     text = markdown(rows, "family/method") + "\n\n" + markdown(overall) + "\n"
-    (out / "mbm.md").write_text(text)
-    (out / "mbm.json").write_text(json.dumps(report, indent=1) + "\n")
+    atomic_write_text(out / "mbm.md", text)
+    atomic_write_text(out / "mbm.json", json.dumps(report, indent=1) + "\n")
     return report

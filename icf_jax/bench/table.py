@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from .._files import atomic_write_text
 from .report import run_report
 from .runs import Job, RunLog, run_jobs, run_method
 
@@ -286,9 +287,9 @@ def bench_table(
         "global_budget_s": budget,
         "rows": rows,
     }
-    (out / "table.md").write_text(markdown(rows) + "\n")
+    atomic_write_text(out / "table.md", markdown(rows) + "\n")
     write_csv(rows, out / "table.csv")
-    (out / "table.json").write_text(json.dumps(report, indent=1) + "\n")
+    atomic_write_text(out / "table.json", json.dumps(report, indent=1) + "\n")
     if figure:
         plot_paths(log.records, pairs, out / "paths.png")
     return report

@@ -65,6 +65,7 @@ class Controller:
         self.goal_rot = goal_rot
         self._np_dtype = np.dtype(model.dtype)
         self._checked_cloud: PointCloud | None = None
+        self._clean_cloud: PointCloud | None = None
         self.params = params
 
     @property
@@ -94,16 +95,28 @@ class Controller:
         n = self.model.num_joints
         q = _vector(q, n, "joint positions q [rad]", self._np_dtype)
         dq = _vector(dq, n, "joint velocities dq [rad/s]", self._np_dtype)
+        if not isinstance(cloud, PointCloud):
+            raise ValueError(f"cloud: expected a PointCloud, got {type(cloud).__name__}")
         cap = cloud.points.shape[0] if cloud.points.ndim == 2 else -1
         for name in ("points", "normals", "velocities"):
-            shape = getattr(cloud, name).shape
-            if shape != (cap, 3):
-                raise ValueError(f"cloud {name} must have shape (n, 3), got {shape}")
+            arr = getattr(cloud, name)
+            if arr.shape != (cap, 3):
+                raise ValueError(f"cloud {name} must have shape (n, 3), got {arr.shape}")
+            if not jnp.issubdtype(arr.dtype, jnp.floating):
+                raise ValueError(f"cloud {name}: expected floats, got dtype {arr.dtype}")
         if cloud.valid.shape != (cap,) or cloud.obstacle_id.shape != (cap,):
             raise ValueError(
                 f"cloud valid and obstacle_id must have shape ({cap},), got "
                 f"{cloud.valid.shape} and {cloud.obstacle_id.shape}"
             )
+        if cloud.valid.dtype != jnp.bool_:
+            raise ValueError(f"cloud valid: expected a bool mask, got dtype {cloud.valid.dtype}")
+        if not jnp.issubdtype(cloud.obstacle_id.dtype, jnp.integer):
+            raise ValueError(
+                f"cloud obstacle_id: expected integers, got dtype {cloud.obstacle_id.dtype}"
+            )
+        if cap == 0 and index is not None:
+            raise ValueError("index given with an empty cloud (0 points); pass index=None")
         if index is not None:
             if index.order.shape[0] != cap:
                 raise ValueError(
@@ -117,12 +130,19 @@ class Controller:
                     f"{self._reach}"
                 )
         if cloud is not self._checked_cloud:
-            flags = np.asarray(_cloud_flags(cloud))
-            if flags.any():
-                _raise_for(cloud, flags)
+            if cap == 0:  # nothing sensed: one masked-out point keeps the shapes non-empty
+                self._clean_cloud = _one_empty_point(cloud, self.model.dtype)
+            else:
+                flags = np.asarray(_cloud_flags(cloud))
+                if flags[:3].any():
+                    _raise_for(cloud, flags)
+                # NaN/inf at masked-out points are allowed (e.g. a depth image's holes): zeroed
+                # once per cloud, so that no 0 x NaN reaches the forces
+                self._clean_cloud = _zero_masked(cloud) if flags[3] else cloud
             self._checked_cloud = cloud  # held, so its identity cannot be reused
         # one transfer: the command (a second output, a flag, cost ~0.04 ms more per call)
-        out = np.asarray(self._fn(q, dq, cloud, index, bool(fallback)), dtype=np.float64)
+        out = self._fn(q, dq, self._clean_cloud, index, bool(fallback))
+        out = np.asarray(out, dtype=np.float64)
         if not np.isfinite(out).all():  # unreachable for finite inputs; never pass NaN on
             raise FloatingPointError(f"non-finite command for q={q.tolist()}, dq={dq.tolist()}")
         return out
@@ -133,9 +153,29 @@ _CLOUD_FIELDS = ("points", "normals", "velocities")
 
 @jax.jit
 def _cloud_flags(cloud: PointCloud) -> jax.Array:
-    """Per field of ``cloud``: whether a valid point has a NaN/inf component."""
+    """Per field of ``cloud``: whether a valid point has a NaN/inf component; then whether any
+    masked-out point has one."""
     valid = cloud.valid[:, None]
-    return jnp.stack([jnp.any(~jnp.isfinite(getattr(cloud, f)) & valid) for f in _CLOUD_FIELDS])
+    bad = [~jnp.isfinite(getattr(cloud, f)) for f in _CLOUD_FIELDS]
+    masked = jnp.any(jnp.stack([jnp.any(b & ~valid) for b in bad]))
+    return jnp.stack([jnp.any(b & valid) for b in bad] + [masked])
+
+
+@jax.jit
+def _zero_masked(cloud: PointCloud) -> PointCloud:
+    keep = cloud.valid[:, None]
+    return cloud.replace(
+        **{
+            f: jnp.where(keep, getattr(cloud, f), 0.0).astype(getattr(cloud, f).dtype)
+            for f in _CLOUD_FIELDS
+        }  # fmt: skip
+    )
+
+
+def _one_empty_point(cloud: PointCloud, dtype) -> PointCloud:
+    z = jnp.zeros((1, 3), dtype)
+    return cloud.replace(points=z + 1e3, normals=z, velocities=z,
+                         valid=jnp.zeros(1, bool), obstacle_id=jnp.zeros(1, jnp.int32))  # fmt: skip
 
 
 def _raise_for(cloud: PointCloud, flags: np.ndarray) -> None:
@@ -149,7 +189,10 @@ def _raise_for(cloud: PointCloud, flags: np.ndarray) -> None:
 
 def _vector(value, n: int, what: str, dtype: np.dtype) -> np.ndarray:
     """``value`` as a finite float vector of length n (one line naming it otherwise)."""
-    arr = np.asarray(value, dtype=dtype)
+    try:
+        arr = np.asarray(value, dtype=dtype)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what}: expected {n} numbers, got {value!r}") from None
     if arr.shape != (n,):
         raise ValueError(f"{what}: expected shape ({n},), got {arr.shape}")
     if not np.isfinite(arr).all():

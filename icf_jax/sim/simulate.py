@@ -40,6 +40,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._files import atomic_savez, atomic_write_text
 from ..agents.rollout import RobotState, initial_state, step_with_command
 from ..control import Command, ControlParams
 from ..planners.planner import Decision, FixedPlanner, Planner
@@ -120,15 +121,14 @@ class RunResult:
         """Write ``result.json`` (metrics, top-level ``success``) and ``trajectory.npz``."""
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
-        (folder / "result.json").write_text(json.dumps(self.summary(), indent=2) + "\n")
-        np.savez_compressed(
-            folder / "trajectory.npz",
-            t=self.t,
-            q=self.q,
-            ee_pos=self.ee_pos,
+        # the trajectory first: a result.json always has its trajectory beside it
+        atomic_savez(
+            folder / "trajectory.npz", t=self.t, q=self.q, ee_pos=self.ee_pos,
             clearance=self.clearance,
+        )  # fmt: skip
+        return atomic_write_text(
+            folder / "result.json", json.dumps(self.summary(), indent=2) + "\n"
         )
-        return folder / "result.json"
 
 
 def _step_with_command(params: ControlParams, state: RobotState, world: World):
@@ -312,10 +312,13 @@ def _simulate(scenario, planner, state, world, mode, fallback, progress, sensor)
         bar = tqdm(total=n_steps, desc=f"{scenario.name} {planner.name}", unit="step", leave=False)
     jax.block_until_ready(_jit_step(params, state, world))  # compile outside the timing
     misses: int | None = None
-    if mode == "lockstep":
-        _lockstep(loop, planner, params, state, world, n_steps, bar, sensor)
-    else:
-        misses = _realtime(loop, planner, params, state, world, n_steps, bar)
+    try:
+        if mode == "lockstep":
+            _lockstep(loop, planner, params, state, world, n_steps, bar, sensor)
+        else:
+            misses = _realtime(loop, planner, params, state, world, n_steps, bar)
+    except KeyboardInterrupt:  # Ctrl-C / SIGTERM: the run so far is the result
+        loop.reason = "interrupted"
     if bar is not None:
         bar.close()
     return loop.result(planner.name, mode, planner.summary(), misses)

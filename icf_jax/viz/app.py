@@ -91,8 +91,8 @@ class Viewer:
         self.g_method = gui.add_dropdown("method", tuple(METHODS), initial_value=method)
         buttons = gui.add_button_group("run", ("Play", "Pause", "Step", "Reset"))
         self.g_speed = gui.add_slider("speed", 0.1, 4.0, 0.1, 1.0)
-        self.g_k_cf = gui.add_slider("k_cf", 0.05, 2.0, 0.05, 0.5)
-        self.g_v_max = gui.add_slider("v_max", 0.05, 0.6, 0.05, 0.3)
+        self.g_k_cf = gui.add_slider("k_cf", *_slider("k_cf", 0.05, 2.0), 0.05, 0.5)
+        self.g_v_max = gui.add_slider("v_max", *_slider("v_max", 0.05, 0.6), 0.05, 0.3)
         self.g_agents = gui.add_slider("agents", 2, 32, 1, agents)
         with gui.add_folder("layers"):
             self.g_layers = {
@@ -272,3 +272,11 @@ class Viewer:
         self.thread.join(timeout=5)
         self.run.planner.close()
         self.server.stop()
+
+
+def _slider(name: str, lo: float, hi: float) -> tuple[float, float]:
+    """A slider's span for parameter ``name``: the viewer's useful span within the accepted
+    range (``PARAM_RANGES``, the same table as ``--set`` and ``make_params``)."""
+    from ..control import check_param
+
+    return check_param(name, lo), check_param(name, hi)

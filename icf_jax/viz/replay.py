@@ -13,6 +13,7 @@ import json
 import os
 import threading
 import time
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -33,10 +34,27 @@ def load_run(folder: str | os.PathLike[str]) -> dict[str, Any]:
     for p in (summary_path, traj_path):
         if not p.exists():
             raise FileNotFoundError(f"{p} not found: not an `icf run --out` folder")
-    out = json.loads(summary_path.read_text())
-    with np.load(traj_path) as traj:
-        out.update({k: traj[k] for k in ("t", "q", "ee_pos")})
+    try:
+        out = json.loads(summary_path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ValueError(f"{summary_path}: damaged, not JSON ({err})") from None
+    missing = [k for k in RUN_KEYS if not isinstance(out, dict) or k not in out]
+    if missing:
+        raise ValueError(f"{summary_path}: not an `icf run` result (missing {missing})")
+    try:
+        with np.load(traj_path, allow_pickle=False) as traj:
+            arrays = {k: np.asarray(traj[k], dtype=float) for k in ("t", "q", "ee_pos")}
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as err:
+        raise ValueError(f"{traj_path}: damaged or not a trajectory ({err})") from None
+    n = len(arrays["t"])
+    if n == 0 or any(len(a) != n for a in arrays.values()) or arrays["q"].ndim != 2:
+        shapes = {k: a.shape for k, a in arrays.items()}
+        raise ValueError(f"{traj_path}: inconsistent trajectory arrays {shapes}")
+    out.update(arrays)
     return out
+
+
+RUN_KEYS = ("scenario", "method", "reason")  # what a replay needs of result.json
 
 
 def _as_run(run: RunResult | str | os.PathLike[str] | dict[str, Any]) -> dict[str, Any]:

@@ -20,6 +20,7 @@ import numpy as np
 import yaml
 
 from ..robot.model import RobotSource
+from .mujoco_scene import check_endpoints
 from .primitives import Obstacle, ObstacleError
 from .scenarios import Scenario, make_scenario
 
@@ -171,12 +172,17 @@ def load_mbm_problem(
 ) -> Scenario:
     """A scenario from a scene/request pair; the goal pose is FK of the goal configuration."""
     q_start, q_goal = load_request(request)
+    obstacles = load_scene(scene)
+    try:
+        check_endpoints(f"{request}", robot, obstacles, q_start, q_goal)
+    except ValueError as err:
+        raise MBMError(str(err)) from None
     scenario = make_scenario(
         f"{Path(scene).parent.name}/{Path(scene).stem}",
         f"MotionBenchMaker problem {scene}",
         q_start,
         q_goal,
-        load_scene(scene),
+        obstacles,
         robot=robot,
     )
     # success as the robometrics evaluator judges it (cuRobo, MpiNets): position within 1 cm, no

@@ -154,3 +154,37 @@ def obstacle_spec(obstacles: Sequence[Obstacle]) -> tuple[mujoco.MjSpec, list[st
     of their mocap bodies."""
     spec = mujoco.MjSpec()
     return spec, add_obstacles(spec, obstacles)
+
+
+LIMIT_TOLERANCE = 1e-6  # rad: a configuration this far past a joint limit is still inside
+
+
+def check_endpoints(
+    name: str, robot: RobotSource, obstacles: Sequence[Obstacle], q_start, q_goal
+) -> None:
+    """Raise ``ValueError`` (one line naming the joint or the colliding pair) if the start or the
+    goal configuration is outside the robot's joint ranges or in collision at t = 0: such a
+    problem is bad input, not a failure of the method that would be run on it."""
+    judge = Judge(robot, obstacles)
+    m = judge.mj
+    for label, given in (("start", q_start), ("goal", q_goal)):
+        q = np.asarray(given, dtype=np.float64)
+        if q.shape != (m.nq,) or not np.all(np.isfinite(q)):
+            raise ValueError(f"{name}: {label} configuration: expected {m.nq} finite angles")
+        for j in range(m.njnt):
+            if not m.jnt_limited[j]:
+                continue
+            lo, hi = m.jnt_range[j]
+            v = q[m.jnt_qposadr[j]]
+            if not lo - LIMIT_TOLERANCE <= v <= hi + LIMIT_TOLERANCE:
+                joint = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) or f"joint {j}"
+                raise ValueError(
+                    f"{name}: {label} configuration puts {joint} at {v:.4f} rad, outside its "
+                    f"range [{lo:.4f}, {hi:.4f}]"
+                )
+        c = judge.clearance(q, 0.0)
+        if c.colliding:
+            raise ValueError(
+                f"{name}: {label} configuration collides: {c.robot_geom} with {c.obstacle} "
+                f"({-c.distance * 1e3:.1f} mm deep)"
+            )

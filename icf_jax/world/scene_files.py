@@ -28,6 +28,7 @@ import yaml
 
 from ..robot.model import mbm_panda, panda_source
 from .mbm import MBMError, default_mbm_urdf, load_mbm_problem
+from .mujoco_scene import check_endpoints
 from .primitives import Motion, Obstacle, ObstacleError
 from .scenarios import SCENARIOS, Scenario, load_scenario, make_scenario
 
@@ -143,6 +144,10 @@ def _icf_scenario(path: Path, doc: dict[str, Any]) -> Scenario:
     if not isinstance(items, list):
         raise SceneFileError(f"{path}: obstacles: expected a list, got {type(items).__name__}")
     obstacles = tuple(_obstacle(path, i, item) for i, item in enumerate(items))
+    try:
+        check_endpoints(str(path), robot, obstacles, q_start, q_goal)
+    except ValueError as err:
+        raise SceneFileError(str(err)) from None
     return make_scenario(
         str(doc.get("name", path.stem)),
         str(doc.get("description", f"scenario file {path}")),
