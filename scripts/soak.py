@@ -104,6 +104,7 @@ class ViewerLoad:
     def __init__(self, port: int = 8099):
         import viser
         from websockets.sync.client import connect
+        from websockets.typing import Subprotocol
 
         from icf_jax.viz.app import Viewer
 
@@ -112,7 +113,8 @@ class ViewerLoad:
         self.errors: list[str] = []
         self._stop = threading.Event()
         url = f"ws://127.0.0.1:{self.viewer.port}"
-        self.ws = connect(url, subprotocols=[f"viser-v{viser.__version__}"], max_size=None)
+        protocol = Subprotocol(f"viser-v{viser.__version__}")
+        self.ws = connect(url, subprotocols=[protocol], max_size=None)
         self.reader = threading.Thread(target=self._read, daemon=True)
         self.reader.start()
         self.switches = 0
@@ -175,7 +177,8 @@ def soak(args) -> dict:
     load = ViewerLoad(port=8099 + args.shard) if viewer_runs else None
     viewer: dict = {"runs": viewer_runs}
     rows, exceptions, leaks = [], [], []
-    rss, fds = [], []
+    rss: list[float] = []
+    fds: list[float] = []
     for k, i in enumerate(tqdm(mine, desc=f"soak {args.shard}/{args.shards}", unit="run")):
         if load is not None and k == viewer_runs:
             viewer.update(load.close())

@@ -16,6 +16,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "icf_jax"
 # they are the same part (bench and viz are siblings).
 LAYERS = {
     "_pytree": 0,
+    "_files": 0,
     "_sums": 0,
     "runtime": 0,
     "robot": 1,

@@ -132,9 +132,9 @@ def test_singular_pose_and_degenerate_cloud_give_finite_command_and_gradient():
                 jnp.float32(0),
             ).dq
 
-        q = jnp.zeros(7)  # singular: stretched up, at rest
-        assert np.all(np.isfinite(np.asarray(cmd(q))))
-        assert np.all(np.isfinite(np.asarray(jax.jacfwd(cmd)(q))))
+        q = jnp.zeros(7)  # singular: stretched up, at rest (jitted: op by op, 36 s a method)
+        assert np.all(np.isfinite(np.asarray(jax.jit(cmd)(q))))
+        assert np.all(np.isfinite(np.asarray(jax.jit(jax.jacfwd(cmd))(q))))
 
 
 @pytest.mark.slow

@@ -121,7 +121,10 @@ def _screenshot(driver, name: str, tmp_path: Path) -> np.ndarray:
 
 @needs_chromium
 @pytest.mark.parametrize(
-    ("scenario", "method", "urdf"), [("static2", "icf-prm", True), ("dynamic2", "cfp", False)]
+    # static2 with plain CF (the page, the URDF meshes and the GUI; an ICF planner's first
+    # cycle cost this test 2.5 of its 2.6 minutes), dynamic2 with CFP's agents
+    ("scenario", "method", "urdf"),
+    [("static2", "cf", True), ("dynamic2", "cfp", False)],
 )
 @pytest.mark.slow
 def test_viewer_in_headless_chromium(scenario, method, urdf, tmp_path):
