@@ -349,7 +349,12 @@ def _serve(stop) -> int:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    _low_latency()
+    from .bench.backends import Backend
+
+    if args.backend == "local":
+        _low_latency()
+    jobs = args.jobs if args.jobs is not None or args.backend == "ray" else 1
+    backend = Backend(args.backend, jobs, args.address)
     args.out = str(_writable(args.out or f"out/bench-{args.suite}", "--out"))
     if args.suite == "table":
         from .bench.table import GLOBAL, REACTIVE, SCENARIOS, bench_table
@@ -361,7 +366,7 @@ def _bench(args: argparse.Namespace) -> int:
             successes=args.successes,
             max_attempts=args.max_attempts,
             budget=args.budget,
-            workers=args.jobs,
+            backend=backend,
         )
         from .bench.table import markdown as table_markdown
 
@@ -376,7 +381,7 @@ def _bench(args: argparse.Namespace) -> int:
             out=args.out,
             time_limit=args.time_limit,
             budget=args.budget,
-            workers=args.jobs,
+            backend=backend,
             refine=args.refine,
         )
         print(markdown(report["rows"]))
@@ -392,7 +397,7 @@ def _bench(args: argparse.Namespace) -> int:
             urdf=args.urdf,
             out=args.out,
             budget=args.budget,
-            workers=args.jobs,
+            backend=backend,
         )
         print(markdown(report["rows"], "family/method"))
     print(f"device: {report['device']}; {report['wall_s_this_call'] / 60:.1f} min of wall time")
@@ -550,7 +555,22 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--methods", nargs="+", help="methods to run (default: the suite's)")
         p.add_argument("--out", help="output folder (default: out/bench-SUITE)")
         p.add_argument(
-            "--jobs", type=_integer(1, 1024), default=1, help="parallel worker processes"
+            "--jobs",
+            type=_integer(1, 100_000),
+            help="runs at a time: worker processes (local; default 1) or Ray tasks (ray; "
+            "default: the cluster's CPUs)",
+        )
+        p.add_argument(
+            "--backend",
+            choices=("local", "ray"),
+            default="local",
+            help="where runs execute: local processes (default) or Ray tasks (the cluster "
+            "extra; docs/cluster.md)",
+        )
+        p.add_argument(
+            "--address",
+            help="--backend ray: the cluster's address, e.g. auto or ray://HEAD:10001 (default: "
+            "start a local Ray for this suite)",
         )
         p.add_argument(
             "--budget",

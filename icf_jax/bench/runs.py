@@ -10,12 +10,9 @@ worker processes (``jobs > 1``), each with its own JAX runtime.
 from __future__ import annotations
 
 import json
-import multiprocessing
 import os
-import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +21,7 @@ from tqdm import tqdm
 
 from .._files import atomic_write_text
 from ..world.scenarios import Scenario
+from .backends import LOCAL, Backend, Job, executor
 from .report import device_description
 
 CAUSES = (
@@ -152,66 +150,35 @@ class RunLog:
         self.records.append(record)
 
 
-Job = tuple[str, str, int]  # method, problem name, seed
-
-
-def _worker_init(parent: int) -> None:
-    # the watchdog first: a parent killed during the imports below is noticed too
-    threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True).start()
-    from ..runtime import configure_low_latency
-
-    configure_low_latency()
-
-
-def _exit_with_parent(parent: int, period: float = 0.5) -> None:
-    """End this worker once its parent is gone (a killed ``icf bench``): without it, a worker
-    ran its job to the end and took the next, for minutes, at full CPU (seen on this VM)."""
-    while True:
-        time.sleep(period)
-        if os.getppid() != parent:  # reparented: the parent is gone
-            os._exit(1)
-
-
 def run_jobs(
     jobs: Sequence[Job],
     execute: Callable[[str, str, int], dict[str, Any]],
     log: RunLog,
     *,
-    workers: int = 1,
+    backend: Backend = LOCAL,
     desc: str = "runs",
     on_record: Callable[[dict[str, Any]], Iterable[Job]] | None = None,
 ) -> None:
     """Run ``jobs`` through ``execute(method, problem, seed)`` (a picklable module-level
-    function), appending each record to ``log`` as it finishes; ``on_record`` may return follow-up
-    jobs (e.g. another seed until enough successes). A progress bar shows the runs."""
+    function) on ``backend``, appending each record to ``log`` as it finishes (here, in the
+    driver, whichever backend ran it); ``on_record`` may return follow-up jobs (e.g. another
+    seed until enough successes). A progress bar shows the runs."""
     pending = list(jobs)
     bar = tqdm(total=len(pending), unit="run", desc=desc)
-
-    def finish(record: dict[str, Any]) -> None:
-        log.append(record)
-        bar.update(1)
-        bar.write(
-            f"{record['method']} {record['problem']} seed {record['seed']}: {record['cause']}"
-            f" ({record['duration']:.1f} s simulated, {record['wall_s']:.0f} s wall)"
-        )
-        more = list(on_record(record)) if on_record else []
-        bar.total += len(more)
-        bar.refresh()
-        pending.extend(more)
-
-    if workers <= 1:
-        while pending:
-            finish(execute(*pending.pop(0)))
-    else:
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(
-            workers, mp_context=ctx, initializer=_worker_init, initargs=(os.getpid(),)
-        ) as pool:
-            running: set[Future[dict[str, Any]]] = set()
-            while pending or running:
-                while pending and len(running) < workers:
-                    running.add(pool.submit(execute, *pending.pop(0)))
-                finished, running = wait(running, return_when=FIRST_COMPLETED)
-                for future in finished:
-                    finish(future.result())
+    with executor(backend, execute) as ex:
+        while pending or ex.running:
+            while pending and ex.running < ex.capacity:
+                ex.submit(pending.pop(0))
+            record = ex.next_record()
+            log.append(record)
+            bar.update(1)
+            bar.write(
+                f"{record['method']} {record['problem']} seed {record['seed']}: "
+                f"{record['cause']} ({record['duration']:.1f} s simulated, "
+                f"{record['wall_s']:.0f} s wall)"
+            )
+            more = list(on_record(record)) if on_record else []
+            bar.total += len(more)
+            bar.refresh()
+            pending.extend(more)
     bar.close()

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from .._files import atomic_write_text
+from .backends import LOCAL, Backend
 from .report import run_report
 from .runs import CAUSES, RunLog, run_jobs, run_method
 
@@ -123,7 +124,7 @@ def bench_random(
     out: str | Path = "out/bench-random",
     time_limit: float = 60.0,
     budget: float = 0.5,
-    workers: int = 1,
+    backend: Backend = LOCAL,
     refine: int = 0,
 ) -> dict[str, Any]:
     """Run (or resume) the randomized suite and write ``random.md``/``random.json``; with
@@ -140,13 +141,14 @@ def bench_random(
     jobs = [(m, p, 0) for p in problems for m in methods if (label[m], p, 0) not in done]
     t0 = time.perf_counter()
     job = functools.partial(_random_job, time_limit=time_limit, budget=budget, refine=refine)
-    run_jobs(jobs, job, log, workers=workers, desc="bench random")
+    run_jobs(jobs, job, log, backend=backend, desc="bench random")
     wanted = set(label.values()) | set(methods)
     records = [r for r in log.records if r["problem"] in problems and r["method"] in wanted]
     rows = summarize(records)
     command = (
         f"icf bench random --n {n} --seed {seed} --methods {' '.join(methods)} "
-        f"--time-limit {time_limit} --jobs {workers}" + (f" --refine {refine}" if refine else "")
+        f"--time-limit {time_limit} {backend.describe()}"
+        + (f" --refine {refine}" if refine else "")
     )
     report = {**run_report(command, t0, records), "rows": rows}
     atomic_write_text(out / "random.md", markdown(rows) + "\n")
@@ -208,7 +210,7 @@ def bench_mbm(
     urdf: str | os.PathLike[str] | None = None,
     out: str | Path = "out/bench-mbm",
     budget: float = 0.5,
-    workers: int = 1,
+    backend: Backend = LOCAL,
 ) -> dict[str, Any]:
     """Run (or resume) the MotionBenchMaker suite and write ``mbm.md``/``mbm.json``: per family
     the first ``first`` problems, or a ``sample`` drawn with ``seed`` (:func:`select_problems`).
@@ -257,12 +259,12 @@ def bench_mbm(
     jobs = [(m, p, 0) for p in problems for m in methods if (m, p, 0) not in done]
     t0 = time.perf_counter()
     job = functools.partial(_mbm_job, root=str(root), urdf=str(urdf), budget=budget)
-    run_jobs(jobs, job, log, workers=workers, desc="bench mbm")
+    run_jobs(jobs, job, log, backend=backend, desc="bench mbm")
     records = [r for r in log.records if r["problem"] in problems and r["method"] in methods]
     rows = summarize(records, group="family")
     overall = summarize(records)
     chosen = f"--sample {sample} --seed {seed}" if sample is not None else f"--first {first}"
-    command = f"icf bench mbm {path} {chosen} --methods {' '.join(methods)} --jobs {workers}"
+    command = f"icf bench mbm {path} {chosen} --methods {' '.join(methods)} {backend.describe()}"
     report = {
         **run_report(command, t0, records),
         "families": [f.name for f in families],

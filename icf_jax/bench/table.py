@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from .._files import atomic_write_text
+from .backends import LOCAL, Backend
 from .report import run_report
 from .runs import Job, RunLog, run_jobs, run_method
 
@@ -225,7 +226,7 @@ def bench_table(
     successes: int = 10,
     max_attempts: int = 15,
     budget: float = 0.5,
-    workers: int = 1,
+    backend: Backend = LOCAL,
     figure: bool = True,
 ) -> dict[str, Any]:
     """Run (or resume) the table and write its reports; returns the report dict."""
@@ -271,14 +272,14 @@ def bench_table(
         jobs,
         functools.partial(_execute, budget=budget),
         log,
-        workers=workers,
+        backend=backend,
         desc="bench table",
         on_record=follow,
     )
     rows = summarize(log.records, pairs)
     command = (
         f"icf bench table --successes {successes} --max-attempts {max_attempts} "
-        f"--budget {budget} --jobs {workers}"
+        f"--budget {budget} {backend.describe()}"
     )
     report = {
         **run_report(command, t0, log.records),
