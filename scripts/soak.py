@@ -34,6 +34,7 @@ import time
 import traceback
 from pathlib import Path
 
+import jax
 import numpy as np
 from tqdm import tqdm
 
@@ -189,6 +190,8 @@ def soak(args) -> dict:
             rows.append(one_run(i, args.seed, args.time_limit, args.realtime_every))
         except Exception as err:
             exceptions.append({"i": i, "error": traceback.format_exception_only(err)[-1].strip()})
+        if args.clear_caches:  # diagnosis: is the growth JAX's compiled programs?
+            jax.clear_caches()
         alive = children()
         if alive and load is None:  # the viewer's planner may hold an OMPL worker while it runs
             leaks.append({"i": i, "pids": alive})
@@ -239,7 +242,8 @@ def report(args, shards: list[dict]) -> str:
     summary = {
         "command": f"python scripts/soak.py --n {args.n} --shards {args.shards} --seed "
         f"{args.seed} --time-limit {args.time_limit} --realtime-every {args.realtime_every} "
-        f"--viewer-fraction {args.viewer_fraction}",
+        f"--viewer-fraction {args.viewer_fraction}"
+        + (" --clear-caches" if args.clear_caches else ""),
         "device": device_description(),
         "date": today(),
         "wall_min": max(s["wall_min"] for s in shards),
@@ -301,6 +305,12 @@ def main() -> None:
     ap.add_argument("--realtime-every", type=int, default=20)
     ap.add_argument("--viewer-fraction", type=float, default=0.1)
     ap.add_argument("--shards", type=int, default=1, help="processes, each its share of scenes")
+    ap.add_argument(
+        "--clear-caches",
+        action="store_true",
+        help="diagnosis: drop JAX's compiled programs after every run (memory growth that stops "
+        "with it is the compilation cache of new shapes, not a leak)",
+    )
     ap.add_argument("--shard", type=int, default=-1, help=argparse.SUPPRESS)  # a worker's index
     ap.add_argument("--out", default="docs/data/soak.json")
     ap.add_argument("--report", default="docs/reliability.md")
