@@ -15,7 +15,7 @@ import numpy as np
 from ..control import ControlParams, control_command, make_params
 from ..fields.heuristics import goal_heuristic
 from ..robot.kinematics import forward_kinematics
-from ..world.cloud import PointCloud
+from ..world.cloud import PointCloud, empty_cloud
 from ..world.neighbours import CloudIndex
 from ..world.scene import World, scene_cloud
 
@@ -131,7 +131,9 @@ class Controller:
                 )
         if cloud is not self._checked_cloud:
             if cap == 0:  # nothing sensed: one masked-out point keeps the shapes non-empty
-                self._clean_cloud = _one_empty_point(cloud, self.model.dtype)
+                self._clean_cloud = empty_cloud(1, dtype=self.model.dtype).replace(
+                    rigid=cloud.rigid, still=cloud.still
+                )
             else:
                 flags = np.asarray(_cloud_flags(cloud))
                 if flags[:3].any():
@@ -170,12 +172,6 @@ def _zero_masked(cloud: PointCloud) -> PointCloud:
             for f in _CLOUD_FIELDS
         }  # fmt: skip
     )
-
-
-def _one_empty_point(cloud: PointCloud, dtype) -> PointCloud:
-    z = jnp.zeros((1, 3), dtype)
-    return cloud.replace(points=z + 1e3, normals=z, velocities=z,
-                         valid=jnp.zeros(1, bool), obstacle_id=jnp.zeros(1, jnp.int32))  # fmt: skip
 
 
 def _raise_for(cloud: PointCloud, flags: np.ndarray) -> None:

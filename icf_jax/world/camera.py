@@ -35,7 +35,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from .cloud import PointCloud, cloud_from_points
+from .cloud import PointCloud, cloud_from_points, empty_cloud
 from .mujoco_scene import obstacle_spec
 from .primitives import Obstacle, ObstacleError
 from .scene import World, with_fixed_cloud
@@ -217,7 +217,7 @@ class DepthSensor:
         the hit obstacles' velocities (none for a static scene)."""
         f = self.frame(t)
         if len(f.points) < 3:  # (almost) nothing in view: an empty cloud of the same capacity
-            return _empty(self.capacity, self.moving, dtype)
+            return empty_cloud(self.capacity, moving=self.moving, dtype=dtype)
         sensors = np.asarray([c.pos for c in self.cameras], dtype=np.float64)[f.camera]
         cloud = cloud_from_points(
             f.points,
@@ -263,16 +263,3 @@ class DepthSensor:
                 names[i] = next(free)
         self._centroids = {int(names[i]): cents[i] for i in range(k)}
         return names[clusters]
-
-
-def _empty(capacity: int, moving: bool, dtype) -> PointCloud:
-    z = jnp.zeros((capacity, 3), dtype)
-    return PointCloud(
-        points=z + 1e3,
-        normals=z,
-        velocities=z,
-        obstacle_id=jnp.zeros(capacity, jnp.int32),
-        valid=jnp.zeros(capacity, bool),
-        rigid=not moving,
-        still=not moving,
-    )

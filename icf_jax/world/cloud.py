@@ -260,6 +260,20 @@ def cloud_from_points(
     )
 
 
+def empty_cloud(capacity: int, *, moving: bool = False, dtype=jnp.float32) -> PointCloud:
+    """A cloud of ``capacity`` masked-out points (nothing sensed), far from everything."""
+    z = jnp.zeros((capacity, 3), dtype)
+    return PointCloud(
+        points=z + 1e3,
+        normals=z,
+        velocities=z,
+        obstacle_id=jnp.zeros(capacity, jnp.int32),
+        valid=jnp.zeros(capacity, bool),
+        rigid=not moving,
+        still=not moving,
+    )
+
+
 def _check_points(points: ArrayLike) -> np.ndarray:
     pts = np.asarray(points, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3:
