@@ -11,11 +11,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import subprocess
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
+
+from icf_jax.bench.report import update_section
 
 SCENES = ("static1", "static2", "dynamic2", "complex")
 
@@ -32,6 +35,7 @@ def one(scene: str, method: str, seed: int, sensor: str, out: Path) -> dict:
     res = json.loads((folder / "result.json").read_text())
     return {"scene": scene, "method": method, "seed": seed, "sensor": sensor,
             "success": res["success"], "reason": res["reason"], "duration": res["duration"],
+            "min_clearance": res["min_clearance"],
             "wall_s": time.perf_counter() - t0}  # fmt: skip
 
 
@@ -44,6 +48,7 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--out", default="out/bench-camera")
     ap.add_argument("--log", default="docs/data/camera-runs.jsonl")
+    ap.add_argument("--report", default="docs/results.md", help="'' to print only")
     args = ap.parse_args()
     out, log = Path(args.out), Path(args.log)
     out.mkdir(parents=True, exist_ok=True)
@@ -55,19 +60,45 @@ def main() -> None:
     jobs = [(s, args.method, k, sensor) for s in args.scenes for sensor in args.sensors
             for k in range(args.seeds) if (s, args.method, k, sensor) not in done]  # fmt: skip
     with ThreadPoolExecutor(args.jobs) as pool, log.open("a") as f:
-        for r in pool.map(lambda j: one(j[0], j[1], j[2], j[3], out), jobs):
+        # recorded as each run ends, so an interrupted sweep keeps every finished run
+        for fut in as_completed([pool.submit(one, *j, out) for j in jobs]):
+            r = fut.result()
             f.write(json.dumps(r) + "\n")
             f.flush()
             print(r, flush=True)
     rows = [json.loads(x) for x in log.read_text().splitlines()]
-    print(f"\n| scenario | {' | '.join(args.sensors)} |\n|---|" + "---:|" * len(args.sensors))
-    for s in args.scenes:
+    body = table(rows, args.scenes, args.sensors, args.method)
+    print("\n" + body)
+    if args.report:
+        update_section(args.report, "bench-camera", _HEAD.format(log=log) + body, "Results")
+
+
+_HEAD = """### Depth cameras against full knowledge (`scripts/bench_camera.py`)
+
+ICF on what two depth cameras (`front`, `left`) see (`icf run SCENARIO --sensor camera`) beside
+the same runs with full knowledge of the surfaces (`--sensor primitives`), seeds 0-9, lockstep;
+clearance = the smallest robot-obstacle distance of a run as MuJoCo judges the true geometry.
+Runs: `{log}`.
+
+"""
+
+
+def table(rows: list[dict], scenes: list[str], sensors: list[str], method: str) -> str:
+    """Markdown: successes per scenario and sensor, with the runs' smallest and median clearance."""
+    head = "| scenario | " + " | ".join(
+        f"{s}: success | {s}: clearance min / median [mm]" for s in sensors
+    )
+    lines = [head + " |", "|---|" + "---:|---:|" * len(sensors)]
+    for scene in scenes:
         cells = []
-        for sensor in args.sensors:
-            rs = [r for r in rows if r["scene"] == s and r["sensor"] == sensor
-                  and r["method"] == args.method]  # fmt: skip
-            cells.append(f"{sum(r.get('success', False) for r in rs)} / {len(rs)}")
-        print(f"| {s} | {' | '.join(cells)} |")
+        for sensor in sensors:
+            rs = [r for r in rows if r["scene"] == scene and r["sensor"] == sensor
+                  and r["method"] == method and "success" in r]  # fmt: skip
+            c = sorted(1e3 * r["min_clearance"] for r in rs if r.get("min_clearance") is not None)
+            clear = f"{c[0]:.1f} / {statistics.median(c):.1f}" if c else "-"
+            cells += [f"{sum(r['success'] for r in rs)} / {len(rs)}", clear]
+        lines.append(f"| {scene} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 if __name__ == "__main__":

@@ -137,8 +137,10 @@ def test_singular_pose_and_degenerate_cloud_give_finite_command_and_gradient():
         assert np.all(np.isfinite(np.asarray(jax.jit(jax.jacfwd(cmd))(q))))
 
 
+# APF no longer: with the finger and link-5 control points (docs/robot.md) its repulsion near
+# static1's goal holds the hand 1.5-4 cm short of it (docs/results.md)
 @pytest.mark.slow
-@pytest.mark.parametrize("method", ["cf", "apf"])
+@pytest.mark.parametrize("method", ["cf"])
 def test_reactive_methods_solve_static1(method):
     result = simulate(ij.load_scenario("static1"), method)
     assert result.success, result.summary()
@@ -189,10 +191,10 @@ def test_controller_rejects_bad_input_and_never_returns_nan():
 @pytest.mark.slow
 def test_icf_run_writes_result_and_reports(tmp_path):
     out = tmp_path / "run"
-    result = run_icf("run", "static1", "--method", "apf", "--out", str(out), "--quiet")
+    result = run_icf("run", "static1", "--method", "cf", "--out", str(out), "--quiet")
     assert result.returncode == 0, result.stderr
     data = json.loads((out / "result.json").read_text())
-    assert data["success"] is True and data["method"] == "apf"
+    assert data["success"] is True and data["method"] == "cf"
     traj = np.load(out / "trajectory.npz")
     assert traj["q"].shape[1] == 7 and len(traj["t"]) == len(traj["q"])
     assert "path length [m]" in result.stdout

@@ -320,7 +320,7 @@ def test_show_agents_draws_the_batch_and_its_field_vectors():
     rng = np.random.default_rng(0)
     paths = np.cumsum(rng.normal(scale=0.01, size=(5, 11, 3)), axis=1) + [0.4, 0.0, 0.4]
     cost = np.array([3.0, 1.0, np.inf, 2.0, 5.0])
-    field = np.zeros((5, 2, 3))  # end effector + 4 control points, 2 obstacles
+    field = np.zeros((8, 2, 3))  # end effector + 7 control points, 2 obstacles
     field[0, 0] = (0.0, 0.0, 1.0)
     field[3, 1] = (0.0, 1.0, 0.0)
     server = show_agents("static1", paths, cost, field=field, port=_free_port())

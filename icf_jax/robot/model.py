@@ -376,7 +376,7 @@ def panda_mjmodel() -> mujoco.MjModel:
 
 
 def panda(dtype: jnp.dtype | type = jnp.float32) -> RobotModel:
-    """The embedded Franka Panda: 7 hinge joints, 59 collision spheres, 4 body control points."""
+    """The embedded Franka Panda: 7 hinge joints, 59 collision spheres, 7 body control points."""
     return RobotModel.from_mjmodel(panda_mjmodel(), dtype=dtype)
 
 

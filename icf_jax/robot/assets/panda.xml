@@ -73,6 +73,7 @@
                 <geom class="sphere" pos="-0.01 0.09 -0.08" size="0.025"/>
                 <geom class="sphere" pos="-0.01 0.095 -0.05" size="0.025"/>
                 <site name="cp_forearm" pos="0 0.07 -0.12"/>
+                <site name="cp_link5" pos="0 0.065 0"/>
                 <body name="link6" quat="0.70710678118654752 0.70710678118654752 0 0">
                   <joint name="joint6" range="-0.0175 3.7525"/>
                   <geom class="sphere" pos="0 0 0" size="0.05"/>
@@ -110,10 +111,12 @@
                       <body name="left_finger" pos="0 0.04 0.0584">
                         <geom class="sphere" pos="0 0.015 0.022" size="0.012"/>
                         <geom class="sphere" pos="0 0.008 0.044" size="0.012"/>
+                        <site name="cp_lfinger" pos="0 0.012 0.033"/>
                       </body>
                       <body name="right_finger" pos="0 -0.04 0.0584">
                         <geom class="sphere" pos="0 -0.015 0.022" size="0.012"/>
                         <geom class="sphere" pos="0 -0.008 0.044" size="0.012"/>
+                        <site name="cp_rfinger" pos="0 -0.012 0.033"/>
                       </body>
                     </body>
                   </body>
