@@ -367,13 +367,16 @@ def control_command(
     goal_rot: Float[Array, "3 3"],
     fallback: Float[Array, ""],
     index: CloudIndex | None = None,
+    local: PointCloud | None = None,
 ) -> Command:
     """The joint velocity command of the paper's control law for the given method.
 
     With ``index`` (a :class:`CloudIndex` built from ``cloud``, whose points it carries) each
     control point sees only the cloud points near it (``world.neighbours``): the same forces as
     with every point, as long as ``d_range`` (and APF's ``rho_0``) do not exceed the index's
-    radius and no neighbour list overflows (``Command.overflow``).
+    radius and no neighbour list overflows (``Command.overflow``). ``local`` instead gives each
+    control point its candidate cloud directly (arrays (k, m, ...), e.g. a
+    :class:`~world.skin.SkinList`'s, reused across commands); ``cloud`` is then not read.
     """
     p = params
     # the measured velocity within a physical bound (10 x the joint limits; the public
@@ -394,10 +397,13 @@ def control_command(
     velocities = jnp.concatenate([xd_ee[None], xd_cp])
     is_body = (jnp.arange(points.shape[0]) > 0)[:, None]
     overflow = jnp.zeros((), jnp.int32)
-    if index is not None:  # range culling: one candidate cloud (k, m) per control point
-        nb = gather(index, points)
-        overflow = jnp.sum(nb.overflow)
-        local = gather_cloud(index, nb)
+    culled = index is not None or local is not None
+    if culled:  # range culling: one candidate cloud (k, m) per control point
+        if local is None:
+            assert index is not None
+            nb = gather(index, points)
+            overflow = jnp.sum(nb.overflow)
+            local = gather_cloud(index, nb)
         field = None
         if p.method != "cf":
             field = jnp.take_along_axis(p.field, local.obstacle_id[..., None], axis=1)
@@ -416,14 +422,13 @@ def control_command(
         forces = cp_forces(
             cloud, points, velocities, field, p.k_cf, p.d_range, p.alpha, p.beta, p.v_min, goal_dir
         )
-    if index is None:
+    if not culled:
         closest_cloud = cloud
     if p.method == "apf":  # per control point: its candidates, or the whole cloud
-        apf_clouds = local if index is not None else None
         f_ee_like = f_body = jax.vmap(
             lambda x, c: apf_force(c, x, num_obstacles, p.apf_eta, p.apf_rho_0),
-            in_axes=(0, 0 if index is not None else None),
-        )(points, apf_clouds if apf_clouds is not None else cloud)
+            in_axes=(0, 0 if culled else None),
+        )(points, local if culled else cloud)
     else:
         f_ee_like = forces.cf
         f_body = forces.cf + p.k_rep * forces.repulsive

@@ -1,12 +1,12 @@
 """Benchmark: wall time of one real-robot control command (paper: 0.014-0.058 ms, C++).
 
 One command = forward kinematics and Jacobians of the embedded Panda, the circular-field,
-repulsive and fallback forces of 5 control points (end effector + 4 body points) from a cloud of
-N points, the VLC attraction and priority weights, the damped pseudo-inverse control law and the
-limits. icf_jax runs it as one jitted call (constants closed over; low-latency settings of
-``icf_jax.runtime``); the baseline is a plain NumPy implementation of the same step (vectorised
-over points; kinematics from C MuJoCo). Compile time is reported apart. Results go to
-docs/benchmarks.md.
+repulsive and fallback forces of the control points (the end effector and the body points)
+from a cloud of N points, the VLC attraction and priority weights, the damped pseudo-inverse
+control law and the limits. icf_jax runs it as one jitted call (constants closed over;
+low-latency settings of ``icf_jax.runtime``); the baseline is a plain NumPy implementation of
+the same step (vectorised over points; kinematics from C MuJoCo). Compile time is reported
+apart. Results go to docs/benchmarks.md.
 
 Large clouds (``--large 1000 10000 100000``): raw points on a static bookshelf (a sensor's view of
 a MotionBenchMaker-like scene), timed three ways in one process: every raw point (the path
@@ -117,6 +117,11 @@ def large_clouds(sizes, reps: int, model, goal_pos, goal_rot, dq) -> list[str]:
     voxel = default_voxel(model)
     spec = robot_grid(model, radius=float(params.d_range))
     ctrl = Controller(model, params, np.asarray(goal_pos), np.asarray(goal_rot))
+    # kept lists: an index with room for the skin, and a motion of ~3 mm of the hand per command
+    # (0.3 m/s at 100 Hz) over which the lists are reused and rebuilt
+    spec_skin = robot_grid(model, radius=float(params.d_range) + SKIN)
+    ctrl_kept = Controller(model, params, np.asarray(goal_pos), np.asarray(goal_rot), skin=SKIN)
+    motion = _motion(model, q, 0.003, reps)
     fb = jnp.float32(0)
 
     def command(q, dq, cloud, index=None):
@@ -151,25 +156,70 @@ def large_clouds(sizes, reps: int, model, goal_pos, goal_rot, dq) -> list[str]:
         qn, dqn = np.asarray(q, float), np.asarray(dq, float)
         public = ctrl.command(qn, dqn, down, index=index)
         t_pub, _ = median_time(ctrl.command, reps, qn, dqn, down, False, index)
-        diff = float(max(np.max(np.abs(got - want)), np.max(np.abs(public - want))))
+        index_s = fitted(build(down, spec=spec_skin))
+        t_kept, t_kept_mean, rebuilds, d_kept = _along(
+            ctrl_kept, motion, dqn, down, index_s, all_points
+        )
+        diff = float(max(np.max(np.abs(got - want)), np.max(np.abs(public - want)), d_kept))
         print(
             f"n={n}: all raw points {t_all * 1e3:.3f} ms; downsampled to {kept} "
             f"({t_down * 1e3:.2f} ms), index {t_build * 1e3:.2f} ms; culled: public "
-            f"{t_pub * 1e3:.3f} ms, bare {t_bare * 1e3:.3f} ms; |diff| {diff:.1e}"
+            f"{t_pub * 1e3:.3f} ms, bare {t_bare * 1e3:.3f} ms; kept lists median "
+            f"{t_kept * 1e3:.3f} ms, mean {t_kept_mean * 1e3:.3f} ms, {rebuilds} rebuilds; "
+            f"|diff| {diff:.1e}"
         )
         rows.append(
             f"| {n} | {t_all * 1e3:.3f} | {kept} | {t_down * 1e3:.2f} | {t_build * 1e3:.2f} | "
-            f"{t_pub * 1e3:.3f} | {t_bare * 1e3:.3f} | {t_all / t_pub:.1f}x | "
+            f"{t_pub * 1e3:.3f} | {t_bare * 1e3:.3f} | {t_kept * 1e3:.3f} / "
+            f"{t_kept_mean * 1e3:.3f} | {100 * rebuilds / len(motion):.0f} | "
+            f"{t_all / t_kept:.1f}x | "
             f"{compile_all:.1f} / {compile_cull:.1f} | {diff:.1e} |"
         )
     return [
         "| raw points | all raw points [ms] | after voxel downsampling | downsampling [ms] | "
         "index build and budget [ms] | culled, `Controller.command` [ms] | culled, bare jitted "
-        "call [ms] "
-        "| speed-up (public) | compile all / culled [s] | max abs diff [rad/s] |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "call [ms] | kept lists, `Controller.command` along the motion, median / mean [ms] | "
+        "list rebuilds per 100 commands "
+        "| speed-up (kept lists, median) | compile all / culled [s] | max abs diff [rad/s] |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
         *rows,
     ]
+
+
+SKIN = 0.02  # [m] the kept lists' skin
+
+
+def _motion(model, q, step: float, n: int) -> list[np.ndarray]:
+    """n configurations from ``q`` along a fixed joint direction, the hand moving ~``step`` [m]
+    per configuration (scaled by the end-effector Jacobian at q)."""
+    kin = ij.forward_kinematics(model, q)
+    jac = np.asarray(ij.jacobians(model, kin).ee[:3], np.float64)
+    direction = np.linspace(1.0, -1.0, model.num_joints)
+    direction *= step / np.linalg.norm(jac @ direction)
+    q0 = np.asarray(q, np.float64)
+    # back and forth, so a long run stays near the shelf configuration
+    return [q0 + direction * (k % 50 if (k // 50) % 2 == 0 else 50 - k % 50) for k in range(n)]
+
+
+def _along(ctrl, motion, dq, cloud, index, reference):
+    """Median and mean time of ``ctrl.command`` along ``motion``, its list rebuilds, and the
+    largest difference from ``reference`` (the all-points jitted command) on a sample."""
+    for qm in motion:  # one pass first: compiles, and grows the lists' slots where they must
+        ctrl.command(qm, dq, cloud, index=index)
+    start = ctrl.rebuilds
+    times = []
+    for qm in motion:
+        t0 = time.perf_counter()
+        ctrl.command(qm, dq, cloud, index=index)
+        times.append(time.perf_counter() - t0)
+    rebuilds = ctrl.rebuilds - start
+    diff = 0.0
+    for qm in motion[:: max(1, len(motion) // 20)]:
+        want = np.asarray(
+            reference(jnp.asarray(qm, jnp.float32), jnp.asarray(dq, jnp.float32), cloud)
+        )
+        diff = max(diff, float(np.max(np.abs(ctrl.command(qm, dq, cloud, index=index) - want))))
+    return float(np.median(times)), float(np.mean(times)), rebuilds, diff
 
 
 # ---- the NumPy baseline -----------------------------------------------------------------------
@@ -206,10 +256,10 @@ class NumpyController:
             mujoco.mj_jacSite(m, d, self.jp, None, s)
             jcp.append(self.jp.copy())
         jcp = np.array(jcp)
-        x = np.vstack([d.site_xpos[self.ee], d.site_xpos[self.cps]])  # (5, 3)
+        x = np.vstack([d.site_xpos[self.ee], d.site_xpos[self.cps]])  # (k, 3)
         twist = jee @ dq
         xd = np.vstack([twist[:3], jcp @ dq])
-        dvec = pts[None] - x[:, None]  # (5, n, 3)
+        dvec = pts[None] - x[:, None]  # (k, n, 3)
         d_hat, dist = _unit(dvec)
         mask = (np.sum(nrm[None] * dvec, -1) < 0) & (dist <= P["d_range"])
         dd_hat, speed = _unit(vel[None] - xd[:, None])
@@ -220,7 +270,7 @@ class NumpyController:
         count = np.maximum(mask.sum(1), 1)[:, None]
         f_cf = np.sum(_perp(cur, dd_hat) * w_cf[..., None], 1) / count
         f_rep = np.sum(_perp(-d_hat, dd_hat) * (mask * fade * amp)[..., None], 1) / count
-        f = f_cf + P["k_rep"] * f_rep * (np.arange(5) > 0)[:, None]
+        f = f_cf + P["k_rep"] * f_rep * (np.arange(len(x)) > 0)[:, None]
         # attraction with priority weights
         ee_pos, ee_rot = x[0], d.site_xmat[self.ee].reshape(3, 3)
         xd_des = P["k_p"] / P["k_v"] * (self.goal_pos - ee_pos)
@@ -342,7 +392,8 @@ def main() -> None:
         [
             f"### One control command on {jax.default_backend().upper()}",
             "",
-            "Median wall time of one real-robot control command, 5 control points, method "
+            "Median wall time of one real-robot control command, "
+            f"{model.num_cps + 1} control points, method "
             "`cf-fixed` (the reactive part of ICF), moving obstacles "
             "(`python scripts/bench_control.py`): the public `Controller.command` (NumPy in, "
             "validation on) beside the bare jitted call it wraps.",
@@ -366,13 +417,20 @@ def main() -> None:
             "culling",
             "",
             "Raw points at rest on a bookshelf with a floor (7 boxes), the hand between two "
-            "boards, method `cf-fixed`, 5 control points; the all-points command on every raw "
+            f"boards, method `cf-fixed`, {model.num_cps + 1} control points; the all-points "
+            "command on every raw "
             "point against the public "
             "`Controller.command` on the voxel-downsampled cloud (voxel = the median collision-"
             f"sphere radius, {default_voxel(model) * 100:.1f} cm) with its range-culling index "
             "(`python scripts/bench_control.py --large ...`). Downsampling and the index build "
             "are per cloud (once for a static scene, once per camera frame); the diff compares "
-            "the culled commands with the all-points command on the same downsampled cloud.",
+            "the culled commands with the all-points command on the same downsampled cloud. "
+            f"Kept lists (`world.skin`, skin {SKIN * 100:.0f} cm, an index of radius d_range + "
+            "skin): the public command along a motion of the hand of ~3 mm per command (0.3 "
+            "m/s at 100 Hz, back and forth over 15 cm), the lists reused while every control "
+            "point stays within the skin of where they were built and rebuilt (inside the "
+            "timed call) when one leaves it (timed on a second pass over the motion: the first "
+            "compiles and grows the slots); speed-up = all raw points / kept lists' median.",
             f"Device: {device}. Date: {today()}.",
             "",
             *large,

@@ -22,7 +22,13 @@ def test_embedded_panda_contents():
     assert model.joint_names == tuple(f"joint{i}" for i in range(1, 8))
     assert model.num_spheres == 59
     assert model.cp_names == (
-        "cp_elbow", "cp_forearm", "cp_link5", "cp_wrist", "cp_hand", "cp_lfinger", "cp_rfinger"
+        "cp_elbow",
+        "cp_forearm",
+        "cp_link5",
+        "cp_wrist",
+        "cp_hand",
+        "cp_lfinger",
+        "cp_rfinger",
     )
     assert model.body_names[model.ee_body] == "hand"
     assert_close(model.q_lower, FRANKA_Q_MIN, 0)

@@ -16,8 +16,9 @@ from ..control import ControlParams, control_command, make_params
 from ..fields.heuristics import goal_heuristic
 from ..robot.kinematics import forward_kinematics
 from ..world.cloud import PointCloud, empty_cloud
-from ..world.neighbours import CloudIndex
+from ..world.neighbours import CloudIndex, fitted
 from ..world.scene import World, scene_cloud
+from ..world.skin import SkinList, build_skin, moved
 
 REACTIVE_METHODS = {
     "apf": "Khatib's artificial potential field (repulsion from each obstacle's closest point)",
@@ -54,9 +55,15 @@ class Controller:
     A cloud is checked once, when a new cloud object arrives (one jitted pass over it; clouds are
     immutable, so the same object needs no second look); the host-side search that names the
     bad rows runs only when that check fails; the command itself is checked on the host.
+
+    With an ``index`` whose radius exceeds the controller's range (d_range, apf_rho_0) by at
+    least ``skin`` [m], the control points' candidate lists are kept between commands
+    (:mod:`world.skin`) and rebuilt only when a control point has moved more than ``skin`` from
+    where they were built, or a new index arrives: the same command as rebuilding every time, up
+    to float rounding, at a fraction of the cost. ``skin = 0`` rebuilds at every command.
     """
 
-    def __init__(self, model, params: ControlParams, goal_pos, goal_rot):
+    def __init__(self, model, params: ControlParams, goal_pos, goal_rot, skin: float = 0.02):
         self.model = model
         self.goal_pos = _finite(goal_pos, (3,), "goal position [m]")
         goal_rot = _finite(goal_rot, (3, 3), "goal rotation")
@@ -66,6 +73,11 @@ class Controller:
         self._np_dtype = np.dtype(model.dtype)
         self._checked_cloud: PointCloud | None = None
         self._clean_cloud: PointCloud | None = None
+        self._checked_index: CloudIndex | None = None
+        if not (np.isfinite(skin) and skin >= 0):
+            raise ValueError(f"skin = {skin} must be a length >= 0 [m]")
+        self.skin = float(skin)
+        self.rebuilds = 0  # skin lists built (a new index, or a control point moved past skin)
         self.params = params
 
     @property
@@ -87,6 +99,32 @@ class Controller:
         # the fallback switch is static: two compilations, and the unused forces folded away
         self._fn = jax.jit(command, static_argnums=4)
 
+        def skin_command(q, dq, skin: SkinList, fallback: bool):
+            fb = jnp.asarray(1.0 if fallback else 0.0, dtype)
+            cmd = control_command(
+                params, model, q, dq, skin.cloud, goal_pos, goal_rot, fb, local=skin.cloud
+            )
+            far = moved(skin, jnp.concatenate([cmd.ee_pos[None], cmd.cp_pos]))
+            return jnp.concatenate([cmd.dq, far[None].astype(cmd.dq.dtype)])  # one transfer
+
+        k = model.num_cps + 1
+        # the end effector's closest point enters the priority weight: its list keeps the
+        # points near it; APF uses every point in range (no facing cut)
+        facing = jnp.full(k, params.method != "apf")
+        nearest = (jnp.arange(k) == 0) & facing
+
+        def build(index: CloudIndex, q, slots: int):
+            kin = forward_kinematics(model, q)
+            x = jnp.concatenate([kin.ee_pos[None], kin.cp_pos])
+            return build_skin(index, x, self._reach, self.skin, slots, facing, nearest)
+
+        self._skin_fn = jax.jit(skin_command, static_argnums=3)
+        self._build = jax.jit(build, static_argnums=2)
+        self._skin: SkinList | None = None
+        self._skin_index: CloudIndex | None = None
+        self._checked_index = None  # the range changed: check the index again
+        self._slots = 128
+
     def command(
         self, q, dq, cloud: PointCloud, fallback: bool = False, index: CloudIndex | None = None
     ) -> np.ndarray:
@@ -95,6 +133,23 @@ class Controller:
         n = self.model.num_joints
         q = _vector(q, n, "joint positions q [rad]", self._np_dtype)
         dq = _vector(dq, n, "joint velocities dq [rad/s]", self._np_dtype)
+        if cloud is not self._checked_cloud:
+            self._check_cloud(cloud)
+            self._checked_index = None
+        if index is not self._checked_index:
+            self._check_index(cloud, index)
+        if index is not None and self.skin > 0 and index.spec.radius >= self._reach + self.skin:
+            out = self._skin_command(q, dq, index, bool(fallback))
+        else:
+            # one transfer: the command (a second output, a flag, cost ~0.04 ms more per call)
+            out = np.asarray(self._fn(q, dq, self._clean_cloud, index, bool(fallback)), np.float64)
+        if not np.isfinite(out).all():  # unreachable for finite inputs; never pass NaN on
+            raise FloatingPointError(f"non-finite command for q={q.tolist()}, dq={dq.tolist()}")
+        return out
+
+    def _check_cloud(self, cloud: PointCloud) -> None:
+        """Shapes, dtypes and finiteness of a new cloud (clouds are immutable: once per
+        object); keeps the cloud the commands use (masked NaNs zeroed, an empty one padded)."""
         if not isinstance(cloud, PointCloud):
             raise ValueError(f"cloud: expected a PointCloud, got {type(cloud).__name__}")
         cap = cloud.points.shape[0] if cloud.points.ndim == 2 else -1
@@ -115,9 +170,25 @@ class Controller:
             raise ValueError(
                 f"cloud obstacle_id: expected integers, got dtype {cloud.obstacle_id.dtype}"
             )
-        if cap == 0 and index is not None:
-            raise ValueError("index given with an empty cloud (0 points); pass index=None")
+        if cap == 0:  # nothing sensed: one masked-out point keeps the shapes non-empty
+            clean = empty_cloud(1, dtype=self.model.dtype).replace(
+                rigid=cloud.rigid, still=cloud.still
+            )
+        else:
+            flags = np.asarray(_cloud_flags(cloud))
+            if flags[:3].any():
+                _raise_for(cloud, flags)
+            # NaN/inf at masked-out points are allowed (e.g. a depth image's holes): zeroed
+            # once per cloud, so that no 0 x NaN reaches the forces
+            clean = _zero_masked(cloud) if flags[3] else cloud
+        self._checked_cloud, self._clean_cloud = cloud, clean  # held: no identity reuse
+
+    def _check_index(self, cloud: PointCloud, index: CloudIndex | None) -> None:
+        """That ``index`` (once per object) belongs to ``cloud`` and covers the range."""
         if index is not None:
+            cap = cloud.points.shape[0]
+            if cap == 0:
+                raise ValueError("index given with an empty cloud (0 points); pass index=None")
             if index.order.shape[0] != cap:
                 raise ValueError(
                     f"index of a cloud of {index.order.shape[0]} points given with a cloud of "
@@ -129,25 +200,34 @@ class Controller:
                     f"{self._reach} m (d_range, apf_rho_0); build the grid with radius >= "
                     f"{self._reach}"
                 )
-        if cloud is not self._checked_cloud:
-            if cap == 0:  # nothing sensed: one masked-out point keeps the shapes non-empty
-                self._clean_cloud = empty_cloud(1, dtype=self.model.dtype).replace(
-                    rigid=cloud.rigid, still=cloud.still
-                )
+        self._checked_index = index
+
+    def _skin_command(self, q, dq, index: CloudIndex, fallback: bool) -> np.ndarray:
+        """The command from the kept lists, rebuilt first for a new index and again (then the
+        command recomputed) when a control point has left its list's skin."""
+        if self._skin is None or index is not self._skin_index:
+            self._rebuild(index, q)
+        out = np.asarray(self._skin_fn(q, dq, self._skin, fallback), np.float64)
+        if out[-1] > self.skin:
+            self._rebuild(index, q)
+            out = np.asarray(self._skin_fn(q, dq, self._skin, fallback), np.float64)
+        return out[:-1]
+
+    def _rebuild(self, index: CloudIndex, q: np.ndarray) -> None:
+        """New lists at ``q``; more slots (a new compilation) when one would not fit, a fitted
+        index when the grid's own budget overflowed — nothing is dropped."""
+        source = index
+        while True:
+            skin = self._build(index, q, self._slots)
+            need, lost = int(np.max(np.asarray(skin.count))), int(skin.index_overflow)
+            if lost > 0:
+                index = fitted(index)
+            elif need > self._slots:
+                self._slots = -(-int(need * 1.25) // 128) * 128
             else:
-                flags = np.asarray(_cloud_flags(cloud))
-                if flags[:3].any():
-                    _raise_for(cloud, flags)
-                # NaN/inf at masked-out points are allowed (e.g. a depth image's holes): zeroed
-                # once per cloud, so that no 0 x NaN reaches the forces
-                self._clean_cloud = _zero_masked(cloud) if flags[3] else cloud
-            self._checked_cloud = cloud  # held, so its identity cannot be reused
-        # one transfer: the command (a second output, a flag, cost ~0.04 ms more per call)
-        out = self._fn(q, dq, self._clean_cloud, index, bool(fallback))
-        out = np.asarray(out, dtype=np.float64)
-        if not np.isfinite(out).all():  # unreachable for finite inputs; never pass NaN on
-            raise FloatingPointError(f"non-finite command for q={q.tolist()}, dq={dq.tolist()}")
-        return out
+                break
+        self._skin, self._skin_index = skin, source
+        self.rebuilds += 1
 
 
 _CLOUD_FIELDS = ("points", "normals", "velocities")
