@@ -47,6 +47,7 @@ from .robot.model import RobotModel
 from .robot.so3 import rotation_error
 from .world.cloud import PointCloud
 from .world.neighbours import CloudIndex, gather, gather_cloud
+from .world.skin import SkinList
 
 CONTROL_LAWS = ("cf", "cf-fixed", "apf")
 # The agent planners (CFP, ICF) start from a 0.1 rad joint-limit margin: with 0.15 the spring on
@@ -367,16 +368,17 @@ def control_command(
     goal_rot: Float[Array, "3 3"],
     fallback: Float[Array, ""],
     index: CloudIndex | None = None,
-    local: PointCloud | None = None,
+    kept: SkinList | None = None,
 ) -> Command:
     """The joint velocity command of the paper's control law for the given method.
 
     With ``index`` (a :class:`CloudIndex` built from ``cloud``, whose points it carries) each
     control point sees only the cloud points near it (``world.neighbours``): the same forces as
     with every point, as long as ``d_range`` (and APF's ``rho_0``) do not exceed the index's
-    radius and no neighbour list overflows (``Command.overflow``). ``local`` instead gives each
-    control point its candidate cloud directly (arrays (k, m, ...), e.g. a
-    :class:`~world.skin.SkinList`'s, reused across commands); ``cloud`` is then not read.
+    radius and no neighbour list overflows (``Command.overflow``). ``kept`` instead gives each
+    control point its candidates directly (a :class:`~world.skin.SkinList` built within its skin
+    of the current control points, reused across commands; its currents, if computed, from these
+    parameters' field vectors); ``cloud`` is then not read.
     """
     p = params
     # the measured velocity within a physical bound (10 x the joint limits; the public
@@ -397,19 +399,23 @@ def control_command(
     velocities = jnp.concatenate([xd_ee[None], xd_cp])
     is_body = (jnp.arange(points.shape[0]) > 0)[:, None]
     overflow = jnp.zeros((), jnp.int32)
-    culled = index is not None or local is not None
+    culled = index is not None or kept is not None
     if culled:  # range culling: one candidate cloud (k, m) per control point
-        if local is None:
+        current = None
+        if kept is not None:
+            local, current = kept.cloud, kept.current
+        else:
             assert index is not None
             nb = gather(index, points)
             overflow = jnp.sum(nb.overflow)
             local = gather_cloud(index, nb)
         field = None
-        if p.method != "cf":
+        if p.method != "cf" and current is None:
             field = jnp.take_along_axis(p.field, local.obstacle_id[..., None], axis=1)
         forces = cp_forces(
-            local, points, velocities, field, p.k_cf, p.d_range, p.alpha, p.beta, p.v_min, goal_dir
-        )
+            local, points, velocities, field, p.k_cf, p.d_range, p.alpha, p.beta, p.v_min,
+            goal_dir, current,
+        )  # fmt: skip
         closest_cloud = local.replace(
             points=local.points[0], velocities=local.velocities[0], valid=local.valid[0]
         )

@@ -198,7 +198,8 @@ def write(rows, steps: int, device: str) -> None:
             f"### Predictive agents on {jax.default_backend().upper()}",
             "",
             f"`predict_batch`: {steps} steps per agent, `cf-fixed` with random field vectors, "
-            "5 control points, trace recorded every step (`python scripts/bench_agents.py`).",
+            f"{ij.panda().num_cps + 1} control points, trace recorded every step "
+            "(`python scripts/bench_agents.py`).",
             f"Device: {device}. Date: {today()}.",
             "",
             *lines,

@@ -62,6 +62,11 @@ def test_kept_lists_give_every_points_forces_within_the_skin(heuristic):
             per_point = jnp.take_along_axis(field_obs, local.obstacle_id[..., None], axis=1)
             f_all = cp_forces(cloud, x, xd, field_obs[:, cloud.obstacle_id], *args)
             f_kept = cp_forces(local, x, xd, per_point, *args)
+            # the same with each kept point's n x b computed once, at the build
+            with_current = build_skin(index, anchor, RADIUS, SKIN, 4096, facing, nearest, field_obs)
+            f_pre = cp_forces(with_current.cloud, x, xd, None, *args, with_current.current)
+            for name in ("cf", "repulsive", "fallback", "active", "closest_distance"):
+                assert_close(getattr(f_pre, name), getattr(f_all, name), 1e-12)
         for name in ("cf", "repulsive", "fallback", "active", "closest_distance"):
             assert_close(getattr(f_kept, name), getattr(f_all, name), 1e-12)
         assert float(jnp.min(f_all.active[:-1])) > 0  # the near queries see points

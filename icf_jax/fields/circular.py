@@ -133,19 +133,24 @@ def cp_forces(
     beta: Array,
     v_ref: Array,
     goal_dir: Float[Array, " 3"] | None = None,
+    current: Float[Array, "k n 3"] | None = None,
 ) -> CPForces:
     """All CF forces on K control points in one pass over the cloud.
 
     ``field[k, i]`` is the field vector b for control point k at cloud point i (e.g.
     ``B[:, cloud.obstacle_id]``). With ``field=None`` the current of every point is chosen by the
-    velocity heuristic instead (:func:`velocity_current`; needs ``goal_dir``).
+    velocity heuristic instead (:func:`velocity_current`; needs ``goal_dir``). ``current``
+    (n x b per control point and point, computed once, e.g. for kept lists with fixed field
+    vectors) replaces both.
 
     The cloud is either shared by all control points (arrays (n, ...)) or one per control point
     (arrays (k, m, ...), e.g. the range-culled candidates of ``world.neighbours.gather_cloud``);
     ``closest_index`` indexes the cloud, or row 0 of a per-point cloud.
     """
     if cloud.still:
-        return _cp_forces_still(cloud, x, xd, field, k_cf, d_range, alpha, beta, v_ref, goal_dir)
+        return _cp_forces_still(
+            cloud, x, xd, field, k_cf, d_range, alpha, beta, v_ref, goal_dir, current
+        )
     # Components as contiguous rows: (3, n) for the cloud, (3, k, 1) for the control points.
     p, n, v = _rows(cloud.points), _rows(cloud.normals), _rows(cloud.velocities)
     xs, xds = _rows(x, column=True), _rows(xd, column=True)
@@ -155,18 +160,13 @@ def cp_forces(
     rel = _sub(v, xds)  # dd = xd_o - xd
     dd_hat, speed = _unit(rel)
     fade = jnp.minimum(1.0, speed / jnp.maximum(v_ref, EPS))
-    if field is None:
-        if goal_dir is None:
-            raise ValueError("the velocity heuristic needs goal_dir")
-        current = velocity_current(n, _scale(rel, -1.0), _split(goal_dir))
-    else:
-        current = _cross(n, _rows(field))
+    cur = _current(n, field, current, goal_dir, _scale(rel, -1.0))
     amp = logistic(dist, alpha, beta)
     maskf = mask.astype(x.dtype)
     w_cf = maskf * fade * k_cf / jnp.maximum(dist, MIN_DISTANCE)
     w_rep = maskf * fade * amp
     w_fb = maskf * amp
-    cf = _scale(_perp(current, dd_hat), w_cf)
+    cf = _scale(_perp(cur, dd_hat), w_cf)
     rep = _scale(_perp(_scale(d_hat, -1.0), dd_hat), w_rep)
     fb = _scale(d_hat, -w_fb)
     # One reduction over the points for all nine components (and the count): XLA then computes
@@ -197,6 +197,7 @@ def _cp_forces_still(
     beta: Array,
     v_ref: Array,
     goal_dir: Float[Array, " 3"] | None,
+    current: Array | None = None,
 ) -> CPForces:
     """:func:`cp_forces` for a cloud at rest (``cloud.still``): dd = -xd is one vector per
     control point, so dd_hat and the fade leave the sums over the points, which become
@@ -210,15 +211,10 @@ def _cp_forces_still(
     n, d, inv, dist = _distances(cloud, x)
     mask = cloud.valid & (_dot(n, d) < 0.0) & (dist <= d_range)
     maskf = mask.astype(x.dtype)
-    if field is None:
-        if goal_dir is None:
-            raise ValueError("the velocity heuristic needs goal_dir")
-        current = velocity_current(n, _rows(xd, column=True), _split(goal_dir))
-    else:
-        current = _cross(n, _rows(field))
+    cur = _current(n, field, current, goal_dir, _rows(xd, column=True))
     w_cf = maskf * k_cf * jnp.minimum(inv, 1.0 / MIN_DISTANCE)
     w_d = maskf * logistic(dist, alpha, beta) * inv  # a_i / |d_i|: sum w_d d = sum a d_hat
-    sums = [jnp.sum(c, axis=-1) for c in (*_scale(current, w_cf), *_scale(d, w_d), maskf)]
+    sums = [jnp.sum(c, axis=-1) for c in (*_scale(cur, w_cf), *_scale(d, w_d), maskf)]
     s_c, toward, count = jnp.stack(sums[0:3], -1), jnp.stack(sums[3:6], -1), sums[6]
     dd_hat = safe_unit(-xd)
     fade = jnp.minimum(1.0, safe_norm(xd) / jnp.maximum(v_ref, EPS))[:, None]
@@ -236,6 +232,20 @@ def _cp_forces_still(
         closest_distance=closest,
         closest_index=index,
     )
+
+
+def _current(
+    n: Vec, field: Array | None, current: Array | None, goal_dir: Array | None, rel: Vec
+) -> Vec:
+    """c = n x b per (control point, point): given, from the field vectors, or by the velocity
+    heuristic (``rel`` = xd - xd_o)."""
+    if current is not None:
+        return _rows(current)
+    if field is not None:
+        return _cross(n, _rows(field))
+    if goal_dir is None:
+        raise ValueError("the velocity heuristic needs goal_dir")
+    return velocity_current(n, rel, _split(goal_dir))
 
 
 def velocity_current(n: Vec, rel: Vec, goal_dir: Vec) -> Vec:

@@ -102,7 +102,7 @@ class Controller:
         def skin_command(q, dq, skin: SkinList, fallback: bool):
             fb = jnp.asarray(1.0 if fallback else 0.0, dtype)
             cmd = control_command(
-                params, model, q, dq, skin.cloud, goal_pos, goal_rot, fb, local=skin.cloud
+                params, model, q, dq, skin.cloud, goal_pos, goal_rot, fb, kept=skin
             )
             far = moved(skin, jnp.concatenate([cmd.ee_pos[None], cmd.cp_pos]))
             return jnp.concatenate([cmd.dq, far[None].astype(cmd.dq.dtype)])  # one transfer
@@ -116,7 +116,9 @@ class Controller:
         def build(index: CloudIndex, q, slots: int):
             kin = forward_kinematics(model, q)
             x = jnp.concatenate([kin.ee_pos[None], kin.cp_pos])
-            return build_skin(index, x, self._reach, self.skin, slots, facing, nearest)
+            # fixed field vectors: each kept point's n x b once per list, not per command
+            field = params.field if params.method not in ("cf", "apf") else None
+            return build_skin(index, x, self._reach, self.skin, slots, facing, nearest, field)
 
         self._skin_fn = jax.jit(skin_command, static_argnums=3)
         self._build = jax.jit(build, static_argnums=2)
@@ -223,7 +225,7 @@ class Controller:
             if lost > 0:
                 index = fitted(index)
             elif need > self._slots:
-                self._slots = -(-int(need * 1.25) // 128) * 128
+                self._slots = -(-int(need * 1.2) // 64) * 64
             else:
                 break
         self._skin, self._skin_index = skin, source

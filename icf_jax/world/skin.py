@@ -40,6 +40,7 @@ class SkinList(PyTree):
     :func:`~world.neighbours.fitted` index)."""
 
     cloud: PointCloud
+    current: Float[Array, "k m 3"] | None  # n x b per kept point, for fixed field vectors
     anchor: Float[Array, "k 3"]
     skin: Float[Array, ""]
     count: Int[Array, " k"]
@@ -54,10 +55,12 @@ def build_skin(
     slots: int,
     facing: Bool[Array, " k"],
     nearest: Bool[Array, " k"],
+    field: Float[Array, "k obstacles 3"] | None = None,
 ) -> SkinList:
     """The lists of the K query points ``x`` [m] (jittable; ``slots`` static): every point within
     ``reach + skin`` of each, cut as the module docstring says. The index's radius must be at least
-    ``reach + skin`` (checked by the caller, who knows both)."""
+    ``reach + skin`` (checked by the caller, who knows both). With ``field`` (fixed field vectors
+    per query point and obstacle) each kept point's current n x b is computed here, once."""
     nb = gather(index, x)
     local = gather_cloud(index, nb)
     d = local.points - x[:, None]
@@ -85,8 +88,13 @@ def build_skin(
         obstacle_id=pack(local.obstacle_id),
         valid=pack(keep),
     )
+    current = None
+    if field is not None:
+        b = jnp.take_along_axis(field, kept.obstacle_id[..., None], axis=1)
+        current = jnp.cross(kept.normals, b.astype(kept.normals.dtype))
     return SkinList(
         cloud=kept,
+        current=current,
         anchor=x,
         skin=jnp.asarray(skin, x.dtype),
         count=count,
