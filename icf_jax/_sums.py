@@ -11,6 +11,7 @@ import operator
 from collections.abc import Iterable
 from functools import reduce
 
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
@@ -25,3 +26,29 @@ def sum_last(a: Float[Array, "... m"]) -> Float[Array, " ..."]:
     if a.shape[-1] > 8:
         return jnp.sum(a, axis=-1)
     return total(a[..., i] for i in range(a.shape[-1]))
+
+
+@jax.custom_jvp
+def _one_pass(arrays: tuple[Array, ...]) -> tuple[Array, ...]:
+    zeros = tuple(jnp.zeros((), a.dtype) for a in arrays)
+    axis = (arrays[0].ndim - 1,)
+    return tuple(
+        jax.lax.reduce(
+            arrays, zeros, lambda a, b: tuple(x + y for x, y in zip(a, b, strict=True)), axis
+        )
+    )
+
+
+@_one_pass.defjvp
+def _one_pass_jvp(primals, tangents):  # a sum is linear: the tangents' sums (transposable)
+    (arrays,), (dots,) = primals, tangents
+    return _one_pass(arrays), tuple(jnp.sum(t, axis=-1) for t in dots)
+
+
+def sums_last(terms: Iterable[Array]) -> tuple[Array, ...]:
+    """Sums over the last axis of several equal-shape arrays in one pass (one variadic
+    ``reduce``): XLA fuses the arrays' common producers into the reduction's loop and computes
+    each element once, where one ``jnp.sum`` per array materialises the shared intermediates
+    and reads them back per sum. LLVM vectorises that loop only when it may reassociate the
+    sums (``runtime.configure_low_latency``; measured in docs/benchmarks.md)."""
+    return _one_pass(tuple(terms))

@@ -232,6 +232,7 @@ def _run(args: argparse.Namespace) -> int:
             mode=args.mode,
             overrides=overrides,
             refine=args.refine,
+            profile_name=args.profile,
         )
         sensor = None
         if args.sensor == "camera":
@@ -357,11 +358,12 @@ def _bench(args: argparse.Namespace) -> int:
     backend = Backend(args.backend, jobs, args.address)
     args.out = str(_writable(args.out or f"out/bench-{args.suite}", "--out"))
     if args.suite == "table":
+        from .bench.runs import profile_label
         from .bench.table import GLOBAL, REACTIVE, SCENARIOS, bench_table
 
         report = bench_table(
             args.out,
-            methods=args.methods or REACTIVE + GLOBAL,
+            methods=[profile_label(m, args.profile) for m in args.methods or REACTIVE + GLOBAL],
             scenarios=args.scenarios or SCENARIOS,
             successes=args.successes,
             max_attempts=args.max_attempts,
@@ -422,6 +424,8 @@ def _replay(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .planners.profile import PROFILES
+
     parser = argparse.ArgumentParser(prog="icf", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="simulate a planner on a scenario")
@@ -530,6 +534,14 @@ def build_parser() -> argparse.ArgumentParser:
         default=15,
         help="stochastic methods: cap on runs per cell",
     )
+    for p in (run, table):
+        p.add_argument(
+            "--profile",
+            choices=sorted(PROFILES),
+            default="default",
+            help="the system around the paper's equations: this library's (default) or the "
+            "paper's as written (paper; docs/planners.md lists the differences)",
+        )
     rnd = suites.add_parser("random", help="randomized scenarios from the generator")
     rnd.add_argument("--n", type=_integer(1), default=200, help="number of scenarios")
     rnd.add_argument("--seed", type=_integer(0), default=0, help="first generator seed")

@@ -46,7 +46,7 @@ from .robot.kinematics import forward_kinematics, jacobians
 from .robot.model import RobotModel
 from .robot.so3 import rotation_error
 from .world.cloud import PointCloud
-from .world.neighbours import CloudIndex, gather, gather_cloud
+from .world.neighbours import CloudIndex, gather, gather_cloud, per_obstacle_rows
 from .world.skin import SkinList
 
 CONTROL_LAWS = ("cf", "cf-fixed", "apf")
@@ -101,6 +101,9 @@ class ControlParams(PyTree):
     ref_dt: Float[Array, ""]
     ref_path: Float[Array, "ref_waypoints n"]
     dq_ref: Float[Array, " n"]  # the reference's joint velocity at the step's time [rad/s]
+    # 1: k_vlc scales the rotational VLC force too, as eq. 1 scales all of f_vlc (the "paper"
+    # profile); 0: the orientation is attracted at full strength near obstacles as well
+    vlc_rot_scaled: Float[Array, ""]
     method: str = static(default="cf")
 
 
@@ -130,6 +133,7 @@ DEFAULTS = dict(
     k_posture=0.0,
     k_track=64.0,
     k_track_v=0.0,
+    vlc_rot_scaled=0.0,
 )
 MEASURED_SPEED_BOUND = 10.0  # x dq_max: beyond it a measured joint speed is not physical
 REF_WAYPOINTS = 32  # configurations in a plan-following reference (static shape)
@@ -165,6 +169,7 @@ PARAM_RANGES: dict[str, tuple[float, float, bool]] = dict(
     k_posture=(0.0, 100.0, True),
     k_track=(0.0, 1e4, True),
     k_track_v=(0.0, 1e3, True),
+    vlc_rot_scaled=(0.0, 1.0, True),  # a switch: 0 or 1
 )
 
 
@@ -411,7 +416,7 @@ def control_command(
             local = gather_cloud(index, nb)
         field = None
         if p.method != "cf" and current is None:
-            field = jnp.take_along_axis(p.field, local.obstacle_id[..., None], axis=1)
+            field = per_obstacle_rows(p.field, local.obstacle_id)
         forces = cp_forces(
             local, points, velocities, field, p.k_cf, p.d_range, p.alpha, p.beta, p.v_min,
             goal_dir, current,
@@ -457,6 +462,7 @@ def control_command(
         rotation_error(goal_rot, kin.ee_rot), omega, p.k_p_rot, p.k_v_rot, p.w_max
     )
     follow = p.track > 0.5  # plan following: the joint PD below replaces the attraction
+    f_rot = f_rot * jnp.where(p.vlc_rot_scaled > 0.5, kv, 1.0)
     f_ee = jnp.concatenate([f_av_ee + jnp.where(follow, 0.0, kv) * f_vlc, f_rot])
     f_ee = f_ee.at[3:].multiply(jnp.where(follow, 0.0, 1.0))
 

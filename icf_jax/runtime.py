@@ -1,6 +1,6 @@
 """Process-wide JAX settings for low per-call latency on CPU (the real-robot control loop).
 
-A control command is a jitted call of well under 0.1 ms. At that size, handing work to other
+A control command is a jitted call of about 0.1 ms. At that size, handing work to other
 threads costs more than it gains (measured on a 2-core VM): the thread hand-off of async dispatch
 15-20 us; multi-threaded Eigen products and concurrently scheduled kernels up to ~100 us of
 waiting per call; XLA splitting one kernel's loop over its intra-op worker threads 0.03-0.05 ms
@@ -14,6 +14,13 @@ per command (0.075 ms with one worker against 0.10-0.13 ms with two, 1000 cloud 
   on AVX-512 CPUs; the per-pair kernels of a command then take 16% less (0.107 -> 0.090 ms per
   command in an interleaved A/B on a 2-core Xeon, 1000 points); a CPU without AVX-512 ignores
   it;
+- ``--xla_cpu_enable_fast_math=true`` with NaN, inf, division and library functions honoured
+  (the four ``--xla_cpu_fast_math_honor_*`` flags): what remains is reassociation (and fused
+  multiply-adds), which lets LLVM vectorise the one-pass sums over the cloud points
+  (``_sums.sums_last``). Without it that loop runs scalar. Measured on a 2-core Xeon, 64 agents
+  on a 5,788-point shelf: 2,264 -> 3,966 agent-steps/s; the 10,000-point command 0.15-0.19 ->
+  0.09-0.13 ms (docs/benchmarks.md). Sums then differ from a sequential sum by rounding only;
+  the test suite runs with these flags (tests/conftest.py);
 - one intra-op worker: XLA sizes that pool by the CPU affinity of the thread that starts the CPU
   backend, so the backend is started while this thread is pinned to one core, and the affinity
   is restored at once. Computations then run on the calling thread, on whichever core the OS
@@ -36,8 +43,24 @@ LOW_LATENCY_XLA_FLAGS = (
     "--xla_cpu_multi_thread_eigen=false",
     "--xla_cpu_enable_concurrency_optimized_scheduler=false",
     "--xla_cpu_prefer_vector_width=512",
+    # reassociation only: LLVM may then vectorise sums (NaN, inf, division and library
+    # functions keep their IEEE behaviour)
+    "--xla_cpu_enable_fast_math=true",
+    "--xla_cpu_fast_math_honor_nans=true",
+    "--xla_cpu_fast_math_honor_infs=true",
+    "--xla_cpu_fast_math_honor_division=true",
+    "--xla_cpu_fast_math_honor_functions=true",
 )
 _state = {"configured": False}
+
+
+def set_xla_flags() -> None:
+    """Add :data:`LOW_LATENCY_XLA_FLAGS` to ``XLA_FLAGS``, keeping any flag the user set; they
+    take effect only if the CPU backend has not started yet."""
+    flags = os.environ.get("XLA_FLAGS", "").split()
+    names = {f.split("=")[0] for f in flags}
+    flags += [f for f in LOW_LATENCY_XLA_FLAGS if f.split("=")[0] not in names]
+    os.environ["XLA_FLAGS"] = " ".join(flags)
 
 
 def configure_low_latency() -> None:
@@ -49,10 +72,7 @@ def configure_low_latency() -> None:
             "configure_low_latency() must be called before the first JAX computation of the "
             "process: the CPU backend has started, and its threads and flags are fixed"
         )
-    flags = os.environ.get("XLA_FLAGS", "").split()
-    names = {f.split("=")[0] for f in flags}
-    flags += [f for f in LOW_LATENCY_XLA_FLAGS if f.split("=")[0] not in names]
-    os.environ["XLA_FLAGS"] = " ".join(flags)
+    set_xla_flags()
     jax.config.update("jax_cpu_enable_async_dispatch", False)
     # Linux: start the backend pinned to one core (one intra-op worker), then unpin
     cores = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None

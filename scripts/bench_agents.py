@@ -10,6 +10,10 @@ run time. Writes docs/benchmarks.md (section per device platform).
 Large static clouds (``--shelf 1000 10000 100000``, ``--shelf-agents 64``): the bookshelf of
 ``bench_control.py`` seen as raw points, voxel-downsampled; the agents' world holds the fixed
 cloud with and without its range-culling index, in one process.
+
+Runs with the XLA flags of ``icf_jax.runtime`` (vectorised sums among them) but keeps XLA's
+intra-op workers on every core: ``configure_low_latency`` pins the CPU backend to one worker for
+the real robot's command, which halves a large batch's throughput on 2 cores.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ from icf_jax.agents.batch import predict_batch, snapshot_world, stack_agents
 from icf_jax.agents.rollout import initial_state
 from icf_jax.bench.report import device_description, today, update_section
 from icf_jax.control import make_params
+from icf_jax.runtime import set_xla_flags
 from icf_jax.world.cloud import CloudTemplate, cloud_template
 from icf_jax.world.downsample import default_voxel, voxel_downsample
 from icf_jax.world.primitives import Motion, Obstacle
@@ -74,6 +79,7 @@ def agents(world: World, count: int, seed: int = 0):
 
 
 def main() -> None:
+    set_xla_flags()  # the XLA flags `icf run` uses (both cores kept: see the docstring)
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     on_cpu = jax.default_backend() == "cpu"
     parser.add_argument(

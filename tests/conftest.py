@@ -15,6 +15,11 @@ os.environ.setdefault(
     "JAX_COMPILATION_CACHE_DIR", str(Path(__file__).resolve().parents[1] / ".jax_cache")
 )
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+# The XLA flags `icf run` uses (reassociated, vectorised sums among them), so that in-process
+# tests cover the numerics users get; set before the CPU backend starts.
+from icf_jax.runtime import set_xla_flags  # noqa: E402
+
+set_xla_flags()
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from conftest import run_icf
@@ -11,6 +13,7 @@ from icf_jax.agents.pool import PoolConfig
 from icf_jax.agents.rollout import initial_state
 from icf_jax.global_planning.timing import time_path
 from icf_jax.planners.icf import ICFPlanner
+from icf_jax.planners.profile import PROFILES
 from icf_jax.planners.registry import make_planner
 from icf_jax.sim.open_loop import simulate_global
 from icf_jax.sim.simulate import simulate
@@ -111,8 +114,8 @@ def test_time_path_obeys_both_limits():
 
 def test_bad_icf_settings_are_rejected(static1):
     sc, world = static1
-    with pytest.raises(ValueError, match="replan=0"):
-        ICFPlanner(world, sc, "prm", replan=0)
+    with pytest.raises(ValueError, match="Profile.replan must be finite and > 0 s, got 0"):
+        ICFPlanner(world, sc, "prm", profile=dataclasses.replace(PROFILES["default"], replan=0))
     with pytest.raises(ValueError, match="unknown global planner 'astar'"):
         ICFPlanner(world, sc, "astar")
 

@@ -49,32 +49,55 @@ def failure_cause(record: dict[str, Any]) -> str:
     return reason if reason in CAUSES else "numerical"
 
 
+def split_label(label: str) -> tuple[str, str]:
+    """A suite's method label ``METHOD`` or ``METHOD@PROFILE`` as (method, profile): the same
+    method in another system profile (``planners.profile``) is another row of a table."""
+    method, _, prof = label.partition("@")
+    return method, prof or "default"
+
+
+def profile_label(method: str, profile: str) -> str:
+    """The label of ``method`` run in ``profile`` (global planners alone have no profile)."""
+    from ..planners.registry import GLOBAL_METHODS
+
+    return method if profile == "default" or method in GLOBAL_METHODS else f"{method}@{profile}"
+
+
 def run_method(
     method: str, scenario: Scenario, seed: int = 0, budget: float = 0.5, refine: int = 0
 ) -> dict[str, Any]:
     """Simulate ``method`` on ``scenario`` in lockstep mode (global methods open loop, planning
     ``budget`` [s]; agent planners with ``refine`` optax steps a cycle, recorded as method
-    ``M+refineN``) and return its record."""
+    ``M+refineN``) and return its record. ``method`` may carry a profile (``icf-prm@paper``,
+    :func:`split_label`), kept in the record's method."""
+    from ..planners.profile import PROFILES
     from ..planners.registry import GLOBAL_METHODS, METHODS, make_planner
     from ..sim.open_loop import simulate_global
     from ..sim.simulate import simulate
     from ..world.scene import build_world
 
+    label = method
+    method, prof = split_label(label)
+    if prof not in PROFILES:
+        raise ValueError(
+            f"unknown profile {prof!r} in {label!r}; expected one of {sorted(PROFILES)}"
+        )
     t0 = time.perf_counter()
-    if method in GLOBAL_METHODS:
+    if method in GLOBAL_METHODS and prof == "default":
         result = simulate_global(scenario, method, time_budget=budget, seed=seed)
     elif method in METHODS:
         world = build_world(scenario)
-        planner = make_planner(method, world, scenario, seed=seed, refine=refine)
+        planner = make_planner(method, world, scenario, seed=seed, refine=refine, profile_name=prof)
         result = simulate(scenario, planner=planner, world=world)
     else:
         known = sorted(METHODS) + sorted(GLOBAL_METHODS)
-        raise ValueError(f"unknown method {method!r}; expected one of {known}")
+        raise ValueError(f"unknown method {label!r}; expected one of {known}")
     if result.reason == "interrupted":  # Ctrl-C / SIGTERM mid-run: not a result to record
         raise KeyboardInterrupt
     record = result.summary()
+    record["method"] = label
     if refine:
-        record["method"] = f"{method}+refine{refine}"
+        record["method"] = f"{label}+refine{refine}"
     ee = np.asarray(result.ee_pos)
     keep = np.unique(np.linspace(0, len(ee) - 1, min(PATH_POINTS, len(ee))).astype(int))
     record.update(

@@ -25,7 +25,7 @@ import numpy as np
 from .._files import atomic_write_text
 from .backends import LOCAL, Backend
 from .report import run_report
-from .runs import Job, RunLog, run_jobs, run_method
+from .runs import Job, RunLog, run_jobs, run_method, split_label
 
 SCENARIOS = ("static1", "static2", "dynamic1", "dynamic2", "complex")
 STATIC = ("static1", "static2")
@@ -92,7 +92,9 @@ def cells(
 
     static = {s: s in STATIC if s in SCENARIOS else not resolve_scenario(s).is_dynamic
               for s in scenarios}  # fmt: skip
-    return [(m, s) for s in scenarios for m in methods if m not in GLOBAL or static[s]]
+    return [
+        (m, s) for s in scenarios for m in methods if split_label(m)[0] not in GLOBAL or static[s]
+    ]
 
 
 def _execute(method: str, problem: str, seed: int, budget: float) -> dict[str, Any]:
@@ -115,7 +117,8 @@ def summarize(records: Sequence[dict[str, Any]], pairs: Sequence[tuple[str, str]
         if not rs:
             continue
         ok = [r for r in rs if r["success"]]
-        is_global = method in GLOBAL
+        base = split_label(method)[0]
+        is_global = base in GLOBAL
         iteration = float(np.median([r["iteration_ms_median"] for r in rs]))
         causes: dict[str, int] = {}
         for r in rs:
@@ -127,7 +130,7 @@ def summarize(records: Sequence[dict[str, Any]], pairs: Sequence[tuple[str, str]
                 "runs": len(rs),
                 "successes": len(ok),
                 "success_rate": len(ok) / len(rs),
-                "deterministic": method in DETERMINISTIC,
+                "deterministic": base in DETERMINISTIC,
                 "length_m": float(np.mean([r["path_length"] for r in ok])) if ok else None,
                 "duration_s": float(np.mean([r["duration"] for r in ok])) if ok else None,
                 "iteration_ms": iteration,
@@ -135,7 +138,7 @@ def summarize(records: Sequence[dict[str, Any]], pairs: Sequence[tuple[str, str]
                 "min_clearance_m": float(min(r["min_clearance"] for r in rs)),
                 "causes": causes,
                 "wall_s": float(sum(r["wall_s"] for r in rs)),
-                "paper": PAPER.get((scenario, method)),
+                "paper": PAPER.get((scenario, base)),
             }
         )
     return rows
@@ -233,7 +236,7 @@ def bench_table(
     from ..planners.registry import GLOBAL_METHODS, METHODS
 
     for m in methods:
-        if m not in METHODS and m not in GLOBAL_METHODS:
+        if split_label(m)[0] not in METHODS and m not in GLOBAL_METHODS:
             raise ValueError(f"unknown method {m!r}; expected some of {list(REACTIVE + GLOBAL)}")
     if not 1 <= successes <= max_attempts:
         raise ValueError(
@@ -246,7 +249,7 @@ def bench_table(
     t0 = time.perf_counter()
 
     def target(method: str) -> tuple[int, int]:  # (successes wanted, attempt cap)
-        return (1, 1) if method in DETERMINISTIC else (successes, max_attempts)
+        return (1, 1) if split_label(method)[0] in DETERMINISTIC else (successes, max_attempts)
 
     state: dict[tuple[str, str], list[int]] = {}  # cell -> [successes, launched]
     jobs: list[Job] = []

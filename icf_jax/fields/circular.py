@@ -37,7 +37,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from .._pytree import PyTree
-from .._sums import sum_last
+from .._sums import sum_last, sums_last
 from ..world.cloud import PointCloud
 
 EPS = 1e-9
@@ -169,9 +169,8 @@ def cp_forces(
     cf = _scale(_perp(cur, dd_hat), w_cf)
     rep = _scale(_perp(_scale(d_hat, -1.0), dd_hat), w_rep)
     fb = _scale(d_hat, -w_fb)
-    # One reduction over the points for all nine components (and the count): XLA then computes
-    # the per-point arithmetic once instead of once per reduced component.
-    total = jnp.sum(jnp.stack([*cf, *rep, *fb, maskf], axis=-1), axis=-2)
+    # One pass over the points for all nine components and the count (_sums.sums_last).
+    total = jnp.stack(sums_last((*cf, *rep, *fb, maskf)), axis=-1)
     count = total[..., 9]
     mean = total[..., :9] / jnp.maximum(count, 1.0)[..., None]
     valid0 = cloud.valid if cloud.valid.ndim == 1 else cloud.valid[0]  # per-CP clouds: row 0
@@ -214,7 +213,7 @@ def _cp_forces_still(
     cur = _current(n, field, current, goal_dir, _rows(xd, column=True))
     w_cf = maskf * k_cf * jnp.minimum(inv, 1.0 / MIN_DISTANCE)
     w_d = maskf * logistic(dist, alpha, beta) * inv  # a_i / |d_i|: sum w_d d = sum a d_hat
-    sums = [jnp.sum(c, axis=-1) for c in (*_scale(cur, w_cf), *_scale(d, w_d), maskf)]
+    sums = sums_last((*_scale(cur, w_cf), *_scale(d, w_d), maskf))
     s_c, toward, count = jnp.stack(sums[0:3], -1), jnp.stack(sums[3:6], -1), sums[6]
     dd_hat = safe_unit(-xd)
     fade = jnp.minimum(1.0, safe_norm(xd) / jnp.maximum(v_ref, EPS))[:, None]

@@ -58,6 +58,7 @@ from ..world.scenarios import Scenario
 from ..world.scene import World, scene_cloud
 from .cfp import EncounterSpawner, heuristic_field_sets
 from .planner import Decision, Refiner, agent_decision, sense_agents
+from .profile import PROFILES, Profile, profile_params
 
 ROOT_HEURISTICS = ("goal", "goal_line", "random", "random")
 # Plan-following agents (beyond the paper, docs/planners.md): the joints follow the latest plan,
@@ -109,27 +110,27 @@ class ICFPlanner:
         scenario: Scenario,
         global_planner: str = "prm",
         *,
+        profile: Profile = PROFILES["default"],
         config: PoolConfig | None = None,
-        replan: float = 1.0,
-        time_budget: float = 0.8,
-        first_budget: float = 10.0,
         resolution: float = 0.01,
         radius: float = 0.2,
         num_states: int = 32,
-        derived: tuple[tuple[str, dict[str, float], dict[str, float]], ...] = (DERIVED_PARAM_SETS),
         real_dt: float = 0.01,
         blocking: bool = True,
         seed: int = 0,
         posture_gain: float = 8.0,
         spawn_per_cycle: int = 2,
-        followers: tuple[tuple[str, dict[str, float], dict[str, float]], ...] = FOLLOWERS,
         overrides: dict[str, float] | None = None,
         refine: int = 0,
     ):
-        if not replan > 0 or not time_budget > 0 or not radius > 0:
-            raise ValueError(
-                f"replan={replan}, time_budget={time_budget} and radius={radius} must be > 0"
-            )
+        if not radius > 0:
+            raise ValueError(f"radius={radius} must be > 0")
+        self.profile = profile
+        replan, time_budget = profile.replan, profile.plan_budget
+        followers = FOLLOWERS if profile.followers else ()
+        derived = tuple(d for d in DERIVED_PARAM_SETS if d[0] in profile.derived)
+        posture_gain = posture_gain if profile.posture_pull else 0.0
+        spawn_per_cycle = spawn_per_cycle if profile.encounter_agents else 0
         self.name = f"icf-{global_planner}"
         self.world, self.scenario = world, scenario
         # 4 heuristic agents + 4 parameter sets x 3 field sets of the latest plan + the followers
@@ -141,7 +142,7 @@ class ICFPlanner:
         self.period = self.config.period
         self.global_planner = global_planner
         self.replan, self.time_budget, self.resolution = replan, time_budget, resolution
-        self.first_budget = first_budget
+        self.first_budget = profile.first_budget
         self.radius, self.num_states = radius, num_states
         self.derived = derived
         self.real_dt = real_dt
@@ -155,7 +156,7 @@ class ICFPlanner:
             world.obstacles.capacity,
             "cf-fixed",
             dt=self.config.agent_dt,
-            **{"jla_margin": AGENT_JLA_MARGIN, **(overrides or {})},
+            **{"jla_margin": AGENT_JLA_MARGIN, **profile_params(profile), **(overrides or {})},
         )
         PlanRequest(  # validate the planner settings now, not in the worker
             scenario.robot,
@@ -168,6 +169,7 @@ class ICFPlanner:
             num_states,
         )
         self.worker: PlannerWorker | None = None
+        self.pending: PlanResponse | None = None  # a plan back from the worker, not landed yet
         self.fallback = False
         self.plan_ms: list[float] = []
         self.requests = 0
@@ -306,7 +308,20 @@ class ICFPlanner:
         assert self.worker is not None
         t = float(state.t)
         due = t >= self.requested_at + self.replan - 1e-9
-        if self.blocking:
+        if self.blocking and self.profile.plan_arrival == "planning_time":
+            # a plan lands once its own planning time has passed in robot time (the worker is
+            # waited for: robot time stands still meanwhile, as in lockstep)
+            if self.pending is None and self.worker.busy:
+                self.pending = self.worker.wait()
+            if self.pending is not None:
+                lands = self.requested_at + (self.pending.planning_time or 0.0)
+                if t < lands - 1e-9:
+                    return
+                self._receive(self.pending)
+                self.pending = None
+            if due:
+                self._request(state)
+        elif self.blocking:
             if not due:
                 return
             if self.worker.busy:
@@ -365,10 +380,12 @@ class ICFPlanner:
             ROOT_HEURISTICS,
         )
         self.default_field = sets[0]  # B_best before any agent was evaluated: goal heuristic
-        for i, (name, field) in enumerate(zip(ROOT_HEURISTICS, sets, strict=True)):
-            self.pool.add(Agent(self.base.replace(field=field), f"{name}{i}"))
+        if self.profile.heuristic_agents:
+            for i, (name, field) in enumerate(zip(ROOT_HEURISTICS, sets, strict=True)):
+                self.pool.add(Agent(self.base.replace(field=field), f"{name}{i}"))
         self._request(state, self.first_budget)
-        self._receive(self.worker.wait())  # the first plan is awaited in both modes
+        if self.profile.first_plan_wait:
+            self._receive(self.worker.wait())  # the first plan is awaited in both modes
         return self.update(state)
 
     def update(self, state: RobotState) -> Decision:
@@ -377,6 +394,9 @@ class ICFPlanner:
         self._plan_step(state)
         self._follow_from(state)
         pool.prune(np.asarray(state.q), float(state.t))
+        if not pool.active.any():  # no plan yet (profile without heuristic agents or wait)
+            self.plan_ms.append((time.perf_counter() - t0) * 1e3)
+            return self._reactive(state)
         ev = pool.evaluate(state)
         decision = agent_decision(
             pool, ev, state, self.fallback, self.real_dt, self._committed(state, ev)
@@ -387,6 +407,16 @@ class ICFPlanner:
         self.fallback = decision.fallback
         self.plan_ms.append((time.perf_counter() - t0) * 1e3)
         return decision
+
+    def _reactive(self, state: RobotState) -> Decision:
+        """Before any agent exists: the reactive controller with the base parameters and
+        B_best's default (the goal heuristic's field vectors); the fallback as it was."""
+        params = self.base.replace(
+            field=self.default_field,
+            dt=jnp.asarray(self.real_dt, self.base.dt.dtype),
+            ref_t0=jnp.asarray(float(state.t), self.base.dt.dtype),
+        )
+        return Decision(params, self.fallback, info={"best_label": "reactive", "active": 0})
 
     def summary(self) -> dict[str, Any]:
         out = pool_summary(self.pool, self.plan_ms)

@@ -310,3 +310,15 @@ def gather_cloud(index: CloudIndex, nb: Neighbours) -> PointCloud:
         rigid=index.rigid,
         still=index.still,
     )
+
+
+def per_obstacle_rows(
+    table: Float[Array, "k j c"], obstacle_id: Int[Array, "k m"]
+) -> Float[Array, "k m c"]:
+    """``table[q, obstacle_id[q, s]]`` for every query q and slot s (e.g. each candidate's field
+    vector), as one gather of whole rows of the flattened table. ``take_along_axis`` builds a
+    (k, m, 3) index array per call instead (measured: the largest buffer of an agent step on a
+    10,000-point cloud)."""
+    k, j = table.shape[0], table.shape[1]
+    rows = jnp.arange(k, dtype=obstacle_id.dtype)[:, None] * j + obstacle_id
+    return table.reshape(k * j, *table.shape[2:])[rows]

@@ -30,7 +30,7 @@ from jaxtyping import Array, Bool, Float, Int
 
 from .._pytree import PyTree
 from .cloud import PointCloud
-from .neighbours import CloudIndex, gather, gather_cloud
+from .neighbours import CloudIndex, gather, gather_cloud, per_obstacle_rows
 
 
 class SkinList(PyTree):
@@ -90,7 +90,7 @@ def build_skin(
     )
     current = None
     if field is not None:
-        b = jnp.take_along_axis(field, kept.obstacle_id[..., None], axis=1)
+        b = per_obstacle_rows(field, kept.obstacle_id)
         current = jnp.cross(kept.normals, b.astype(kept.normals.dtype))
     return SkinList(
         cloud=kept,
