@@ -47,8 +47,17 @@ def _one_pass_jvp(primals, tangents):  # a sum is linear: the tangents' sums (tr
 
 def sums_last(terms: Iterable[Array]) -> tuple[Array, ...]:
     """Sums over the last axis of several equal-shape arrays in one pass (one variadic
-    ``reduce``): XLA fuses the arrays' common producers into the reduction's loop and computes
-    each element once, where one ``jnp.sum`` per array materialises the shared intermediates
-    and reads them back per sum. LLVM vectorises that loop only when it may reassociate the
-    sums (``runtime.configure_low_latency``; measured in docs/benchmarks.md)."""
-    return _one_pass(tuple(terms))
+    ``reduce`` per dtype: XLA allows no mixed precision in one): XLA fuses the arrays' common
+    producers into the reduction's loop and computes each element once, where one ``jnp.sum``
+    per array materialises the shared intermediates and reads them back per sum. LLVM
+    vectorises that loop only when it may reassociate the sums (``runtime.set_xla_flags``;
+    measured in docs/benchmarks.md)."""
+    arrays = tuple(terms)
+    groups: dict[jnp.dtype, list[int]] = {}
+    for i, a in enumerate(arrays):
+        groups.setdefault(a.dtype, []).append(i)
+    out: list[Array | None] = [None] * len(arrays)
+    for members in groups.values():
+        for i, total_i in zip(members, _one_pass(tuple(arrays[i] for i in members)), strict=True):
+            out[i] = total_i
+    return tuple(a for a in out if a is not None)

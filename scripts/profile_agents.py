@@ -36,17 +36,20 @@ def kernel_table(hlo: str) -> dict[str, tuple[str, str]]:
     """Per top-level instruction of the compiled HLO text: (output shape, the last part of the
     JAX operation name in its metadata)."""
     out = {}
-    for m in re.finditer(
-        r"^\s+(?:ROOT )?%([\w.\-]+) = (\S+) .*?(?:op_name=\"([^\"]*)\")?", hlo, re.M
-    ):
-        name, shape, op = m.group(1), m.group(2), m.group(3) or ""
-        if name not in out:
-            out[name] = (shape.split("{")[0], op.split("/")[-1] if op else "")
+    for line in hlo.splitlines():
+        m = re.match(r"\s+(?:ROOT )?%([\w.\-]+) = \(?([a-z0-9]+\[[0-9,]*\])", line)
+        if m is None or m.group(1) in out:
+            continue
+        op = re.search(r'op_name="([^"]*)"', line)
+        out[m.group(1)] = (m.group(2), op.group(1).split("/")[-1] if op else "")
     return out
 
 
-def profile(fn, args, trace_dir: str) -> dict[str, float]:
-    """Total duration [s] per kernel name in one traced call of ``fn``."""
+CONTAINERS = ("while", "conditional", "call")  # their time is their kernels' time
+
+
+def profile(fn, args, trace_dir: str) -> dict[tuple[str, str], float]:
+    """Total duration [s] per (profiler plane, kernel name) in one traced call of ``fn``."""
     from jax.profiler import ProfileData
 
     jax.profiler.start_trace(trace_dir)
@@ -54,7 +57,7 @@ def profile(fn, args, trace_dir: str) -> dict[str, float]:
     jax.profiler.stop_trace()
     [path] = Path(trace_dir).rglob("*.xplane.pb")
     data = ProfileData.from_file(str(path))
-    totals: collections.Counter[str] = collections.Counter()
+    totals: collections.Counter[tuple[str, str]] = collections.Counter()
     for plane in data.planes:
         device = plane.name.startswith("/device:")
         if not (device or plane.name == "/host:CPU"):
@@ -62,7 +65,7 @@ def profile(fn, args, trace_dir: str) -> dict[str, float]:
         for line in plane.lines:
             for ev in line.events:
                 totals[(plane.name, ev.name)] += ev.duration_ns * 1e-9
-    return totals
+    return dict(totals)
 
 
 def main() -> None:
@@ -80,6 +83,7 @@ def main() -> None:
 
     import icf_jax as ij
     from icf_jax.agents.batch import predict_batch
+    from icf_jax.agents.rollout import step
     from icf_jax.bench.report import device_description, today, update_section
     from icf_jax.world.cloud import cloud_template
     from icf_jax.world.downsample import default_voxel, voxel_downsample
@@ -119,20 +123,24 @@ def main() -> None:
     agent_steps = args.agents * args.steps
     with tempfile.TemporaryDirectory() as tmp:
         totals = profile(run, (params, states), tmp)
-    names = kernel_table(compiled.as_text())
-    kernels = {k: v for k, v in totals.items() if k[1] in names}
+    names = kernel_table(compiled.as_text() or "")
+    kernels = {k: v for k, v in totals.items() if k[1] in names and not k[1].startswith(CONTAINERS)}
     busy = sum(kernels.values())
-    cost = compiled.cost_analysis()
-    cost = cost[0] if isinstance(cost, list) else cost
-    flops = float(cost.get("flops", float("nan"))) / agent_steps
-    moved = float(cost.get("bytes accessed", float("nan"))) / agent_steps
+    # flops and bytes of one batched control step (XLA counts a loop's body once, so the
+    # rollout's own analysis would not say how many steps it ran)
+    one_step = jax.jit(jax.vmap(step, in_axes=(0, 0, None))).lower(params, states, world)
+    analysis = one_step.compile().cost_analysis()
+    cost: dict = (analysis[0] if isinstance(analysis, list) else analysis) or {}
+    flops = float(cost.get("flops", float("nan"))) / args.agents
+    moved = float(cost.get("bytes accessed", float("nan"))) / args.agents
+    assert world.index is not None
     slots = world.index.spec.max_candidates
     print(
         f"{args.agents} agents x {args.steps} steps, {args.points} raw -> {kept} points, "
-        f"{slots} slots per control point: {agent_steps / wall:,.0f} agent-steps/s, kernels "
-        f"{busy:.3f} of {wall:.3f} s; compile {compile_s:.1f} s"
+        f"{slots} slots per control point: {agent_steps / wall:,.0f} agent-steps/s (timed call "
+        f"{wall:.3f} s, kernels of the traced call {busy:.3f} s); compile {compile_s:.1f} s"
     )
-    print(f"XLA cost analysis per agent-step: {flops:,.0f} flops, {moved:,.0f} bytes")
+    print(f"XLA cost analysis of one control step, per agent: {flops:,.0f} flops, {moved:,.0f} B")
     rows = []
     for (_plane, name), sec in sorted(kernels.items(), key=lambda kv: -kv[1])[: args.top]:
         shape, op = names[name]
@@ -149,11 +157,12 @@ def main() -> None:
         f"Device: {device}. Date: {today()}.",
         "",
         f"Throughput {agent_steps / wall:,.0f} agent-steps/s ({wall * 1e6 / agent_steps:.1f} us "
-        f"per agent-step; compile {compile_s:.1f} s). XLA's cost analysis of the program: "
-        f"{flops:,.0f} flops and {moved:,.0f} bytes per agent-step, so "
+        f"per agent-step; compile {compile_s:.1f} s). XLA's cost analysis of one batched control "
+        f"step (the trace the cost needs, recorded after the loop, not included): {flops:,.0f} "
+        f"flops and {moved:,.0f} bytes per agent-step, so at this throughput "
         f"{flops * agent_steps / wall / 1e9:.1f} GFLOP/s and "
-        f"{moved * agent_steps / wall / 1e9:.1f} GB/s reached. Kernels (summed over the loop's "
-        f"steps) take {busy:.3f} s of the call's {wall:.3f} s:",
+        f"{moved * agent_steps / wall / 1e9:.1f} GB/s reached. The traced call's kernels, each "
+        f"summed over the loop's steps ({busy:.3f} s in all; the timed call took {wall:.3f} s):",
         "",
         "| kernel | output | JAX operation | time [ms] | share of kernel time |",
         "|---|---|---|---:|---:|",

@@ -74,7 +74,9 @@ def test_rollout_cost_gradient_matches_finite_differences(small):
     f = jax.jit(cost)
     for _ in range(3):
         v = jnp.asarray(rng.normal(size=field.shape))
-        h = 1e-6
+        # central differences: truncation O(h^2); at h = 1e-6 the float64 rounding of the cost
+        # (~1e-13 here) already shows as ~1e-4 relative noise once sums are reassociated
+        h = 1e-4
         fd = (f(field + h * v) - f(field - h * v)) / (2 * h)
         np.testing.assert_allclose(float(jnp.sum(grad * v)), float(fd), rtol=1e-4, atol=1e-8)
 
