@@ -115,3 +115,23 @@ def test_default_profile_is_this_librarys_system():
     p = PROFILES["default"]
     assert isinstance(p, Profile) and p.first_plan_wait and p.followers and p.posture_pull
     assert (p.plan_budget, p.replan, p.first_budget) == (0.8, 1.0, 10.0)
+
+
+def test_ablation_profiles_each_take_one_field_from_the_paper():
+    default, paper = PROFILES["default"], PROFILES["paper"]
+    fields = [f.name for f in dataclasses.fields(Profile) if f.name != "name"]
+    differing = [f for f in fields if getattr(default, f) != getattr(paper, f)]
+    variants = {k: v for k, v in PROFILES.items() if k.startswith("no-")}
+    assert sorted(variants) == sorted(f"no-{f}" for f in differing)
+    for name, variant in variants.items():
+        changed = [f for f in fields if getattr(variant, f) != getattr(default, f)]
+        assert changed == [name.removeprefix("no-")]
+        assert getattr(variant, changed[0]) == getattr(paper, changed[0])
+
+
+def test_suites_take_profile_labels():
+    from icf_jax.bench.suite import _check_methods
+
+    _check_methods(["icf-prm@no-followers", "icf-prm@paper", "cf", "rrtconnect"])
+    with pytest.raises(ValueError, match=r"unknown methods \['icf-prm@nope'\]"):
+        _check_methods(["icf-prm@nope"])

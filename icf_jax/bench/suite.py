@@ -90,12 +90,21 @@ def markdown(rows: Sequence[dict[str, Any]], what: str = "method") -> str:
 
 
 def _check_methods(methods: Sequence[str]) -> None:
+    """Every method known (``METHOD@PROFILE`` labels: the profile known too)."""
+    from ..planners.profile import PROFILES
     from ..planners.registry import GLOBAL_METHODS, METHODS
+    from .runs import split_label
 
-    bad = [m for m in methods if m not in METHODS and m not in GLOBAL_METHODS]
+    bad = [
+        m
+        for m in methods
+        if m not in GLOBAL_METHODS
+        and (split_label(m)[0] not in METHODS or split_label(m)[1] not in PROFILES)
+    ]
     if bad:
         raise ValueError(
             f"unknown methods {bad}; expected some of {sorted(METHODS) + sorted(GLOBAL_METHODS)}"
+            f", optionally as METHOD@PROFILE with a profile of {sorted(PROFILES)}"
         )
 
 

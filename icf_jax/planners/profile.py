@@ -81,6 +81,22 @@ PROFILES: dict[str, Profile] = {
 }
 
 
+def _ablations() -> dict[str, Profile]:
+    """``no-FIELD``: the default profile with that one field as the paper has it, for every
+    field in which the two differ (the ablation's variants; ``icf-prm@no-followers``)."""
+    default, paper = PROFILES["default"], PROFILES["paper"]
+    out = {}
+    for f in dataclasses.fields(Profile):
+        value = getattr(paper, f.name)
+        if f.name != "name" and getattr(default, f.name) != value:
+            name = f"no-{f.name}"
+            out[name] = dataclasses.replace(default, name=name, **{f.name: value})
+    return out
+
+
+PROFILES.update(_ablations())
+
+
 def profile(name: str | Profile) -> Profile:
     """The profile of that name (a :class:`Profile` passes through)."""
     if isinstance(name, Profile):
