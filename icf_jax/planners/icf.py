@@ -24,6 +24,11 @@ depend on how fast this machine plans. In real-time mode the planner polls and a
 soon as it is there. In both modes the first plan (budget ``first_budget``) is awaited before
 the robot moves. A failed plan (no path, invalid start, worker crash or timeout) is counted and
 the agents carry on.
+
+All of the above is the ``default`` profile (``planners.profile``); the ``paper`` profile plans
+with 0.2 s every 0.2 s, lands a lockstep plan once its own planning time has passed, lets the
+robot move on the reactive controller until then, and makes only the plan's agents (no
+heuristic, encounter or plan-following agents, no posture pull).
 """
 
 from __future__ import annotations
@@ -430,6 +435,7 @@ class ICFPlanner:
             planning_time_median_s=float(np.median(times)),
             worker_restarts=self.worker.restarts if self.worker is not None else 0,
             committed_at=self.committed_at,
+            profile=self.profile.name,
         )
         return out
 
