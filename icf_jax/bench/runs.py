@@ -56,6 +56,15 @@ def split_label(label: str) -> tuple[str, str]:
     return method, prof or "default"
 
 
+def known_label(label: str) -> bool:
+    """Whether ``label`` names a global planner alone, or a method in a known profile."""
+    from ..planners.profile import PROFILES
+    from ..planners.registry import GLOBAL_METHODS, METHODS
+
+    method, prof = split_label(label)
+    return label in GLOBAL_METHODS or (method in METHODS and prof in PROFILES)
+
+
 def profile_label(method: str, profile: str) -> str:
     """The label of ``method`` run in ``profile`` (global planners alone have no profile)."""
     from ..planners.registry import GLOBAL_METHODS

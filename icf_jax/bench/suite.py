@@ -93,14 +93,9 @@ def _check_methods(methods: Sequence[str]) -> None:
     """Every method known (``METHOD@PROFILE`` labels: the profile known too)."""
     from ..planners.profile import PROFILES
     from ..planners.registry import GLOBAL_METHODS, METHODS
-    from .runs import split_label
+    from .runs import known_label
 
-    bad = [
-        m
-        for m in methods
-        if m not in GLOBAL_METHODS
-        and (split_label(m)[0] not in METHODS or split_label(m)[1] not in PROFILES)
-    ]
+    bad = [m for m in methods if not known_label(m)]
     if bad:
         raise ValueError(
             f"unknown methods {bad}; expected some of {sorted(METHODS) + sorted(GLOBAL_METHODS)}"

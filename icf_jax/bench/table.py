@@ -25,7 +25,7 @@ import numpy as np
 from .._files import atomic_write_text
 from .backends import LOCAL, Backend
 from .report import run_report
-from .runs import Job, RunLog, run_jobs, run_method, split_label
+from .runs import Job, RunLog, known_label, run_jobs, run_method, split_label
 
 SCENARIOS = ("static1", "static2", "dynamic1", "dynamic2", "complex")
 STATIC = ("static1", "static2")
@@ -233,10 +233,8 @@ def bench_table(
     figure: bool = True,
 ) -> dict[str, Any]:
     """Run (or resume) the table and write its reports; returns the report dict."""
-    from ..planners.registry import GLOBAL_METHODS, METHODS
-
     for m in methods:
-        if split_label(m)[0] not in METHODS and m not in GLOBAL_METHODS:
+        if not known_label(m):
             raise ValueError(f"unknown method {m!r}; expected some of {list(REACTIVE + GLOBAL)}")
     if not 1 <= successes <= max_attempts:
         raise ValueError(
