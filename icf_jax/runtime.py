@@ -19,8 +19,9 @@ per command (0.075 ms with one worker against 0.10-0.13 ms with two, 1000 cloud 
   multiply-adds), which lets LLVM vectorise the one-pass sums over the cloud points
   (``_sums.sums_last``). Without it that loop runs scalar. Measured on a 2-core Xeon with the
   one-pass sums, against the previous code: 64 agents on a 5,788-point shelf 1,281 -> 3,921
-  agent-steps/s; the 10,000-point command 0.15-0.19 -> 0.09-0.13 ms (docs/benchmarks.md). Sums then differ from a sequential sum by rounding only;
-  the test suite runs with these flags (tests/conftest.py);
+  agent-steps/s; the 10,000-point command 0.15-0.19 -> 0.09-0.13 ms (docs/benchmarks.md).
+  Sums then differ from a sequential sum by rounding only; the test suite runs with these flags
+  (tests/conftest.py);
 - one intra-op worker: XLA sizes that pool by the CPU affinity of the thread that starts the CPU
   backend, so the backend is started while this thread is pinned to one core, and the affinity
   is restored at once. Computations then run on the calling thread, on whichever core the OS
