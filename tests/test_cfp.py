@@ -12,7 +12,16 @@ import pytest
 from conftest import assert_close
 
 import icf_jax as ij
-from icf_jax.agents.pool import Agent, AgentPool, Evaluation, PoolConfig
+from icf_jax.agents.batch import predict
+from icf_jax.agents.cost import (
+    default_cost_weights,
+    empty_stats,
+    merge_stats,
+    stats_cost,
+    trace_stats,
+    trajectory_cost,
+)
+from icf_jax.agents.pool import Agent, AgentPool, Evaluation, PoolConfig, switch_fallback
 from icf_jax.agents.rollout import initial_state
 from icf_jax.control import damped_pinv, make_params, nullspace_manipulability
 from icf_jax.planners.cfp import CFPPlanner
@@ -45,6 +54,7 @@ def _evaluation(cost, t=0.0, horizon=16, ee=None):
         terms={},
         min_clearance=np.ones(n),
         goal_distance=np.ones(n),
+        offset=np.zeros(n),
         ee_pos=np.zeros((n, horizon + 1, 3)) if ee is None else ee,
         cp_pos=np.zeros((n, horizon + 1, 4, 3)),
         cp_distance=np.ones((n, horizon + 1, 5, 1)),
@@ -305,3 +315,75 @@ def test_icf_commits_to_the_plan_after_a_stall(static1):
         got.append(planner._committed(state, ev))
     assert got[:-2] == [None] * (len(got) - 2) and got[-1] == [1]
     assert planner.committed_at is not None and abs(planner.committed_at - COMMIT_WINDOW) < 0.11
+
+
+def test_cost_of_a_trace_equals_the_merged_cost_of_its_chunks(static1):
+    """Continued predictions are costed chunk by chunk (cost.merge_stats): the merged stats of
+    two chunks give the cost of the whole trace, with or without a collision in either."""
+    sc, world = static1
+    params = make_params(world.model, world.obstacles.capacity, "cf-fixed", dt=0.05)
+    _, trace = predict(params, initial_state(world.model, sc.q_start), world, 2 * SMALL.horizon)
+    w = default_cost_weights(world.model.dtype)
+    h = SMALL.horizon
+    for hit in (None, 5, h, h + 3):  # no collision; in the first chunk; at the seam; second
+        tr = trace
+        if hit is not None:
+            tr = trace.replace(clearance=trace.clearance.at[hit:].set(-0.01))
+        first = jax.tree.map(lambda x: x[: h + 1], tr)
+        second = jax.tree.map(lambda x: x[h:], tr)
+        merged = merge_stats(trace_stats(first, world, w), trace_stats(second, world, w, True))
+        whole = trajectory_cost(tr, world, w)
+        for name in ("total", "path", "safety", "joint_limits", "manipulability", "collision"):
+            got, want = getattr(stats_cost(merged, w), name), getattr(whole, name)
+            np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6, err_msg=f"{name} {hit}")
+        assert_close(merge_stats(empty_stats(world.model.dtype), merged).samples, merged.samples, 0)
+
+
+def test_continued_predictions_go_on_where_they_ended(static1):
+    """PoolConfig.continued (the paper's chunks of n_ps steps): the second cycle's chunk starts
+    where the first ended, the stored prediction is the one long rollout, and its cost is that
+    rollout's with the path already behind the real robot left out."""
+    sc, world = static1
+    cfg = dataclasses.replace(SMALL, continued=True)
+    pool = AgentPool(world, cfg)
+    dt = jnp.asarray(cfg.agent_dt, world.model.dtype)
+    for v in (0.0, 1.0):
+        a = _agent(world, v, f"a{v}")
+        pool.add(Agent(a.params.replace(dt=dt), a.label))
+    state = initial_state(world.model, sc.q_start)
+    ev1 = pool.evaluate(state)
+    ev2 = pool.evaluate(state.replace(t=jnp.asarray(cfg.period, state.t.dtype)))
+    h, behind = cfg.horizon, round(cfg.period / cfg.agent_dt)
+    np.testing.assert_allclose(ev2.offset[:2], h * cfg.agent_dt - cfg.period, atol=1e-12)
+    w = pool.weights
+    for i in range(2):
+        assert_close(ev2.ee_pos[i, 0], ev1.ee_pos[i, -1], 1e-9)
+        agent = pool.slots[i]
+        _, long = predict(agent.params, state, world, 2 * h)
+        assert agent.prediction.steps == 2 * h and not agent.prediction.done
+        assert_close(agent.prediction.ee, long.ee_pos, 1e-6)
+        done = np.sum(
+            np.linalg.norm(np.diff(np.asarray(long.ee_pos)[: behind + 1], axis=0), axis=-1)
+        )
+        expected = float(trajectory_cost(long, world, w).total) - float(w.k_path) * done
+        np.testing.assert_allclose(ev2.cost[i], expected, rtol=1e-5)
+    # deviation deletes any agent where predictions continue, the best one included
+    pool.best = 1
+    moved = np.asarray(sc.q_start) + 0.3
+    assert sorted(pool.prune(moved, cfg.period)) == [0, 1]
+    assert not pool.active.any()
+
+
+def test_paper_fallback_rule_ends_only_on_a_trajectory_to_the_goal(static1):
+    """Section 4.4: the fallback goes off when an agent's prediction reaches the goal, not
+    when one merely gets closer (this library's default rule)."""
+    ev = _evaluation([1.0, 2.0])
+    ev.goal_distance[:] = [0.3, 0.5]  # both collision-free, 0.3 m and 0.5 m from the goal
+    ours, paper = SMALL, dataclasses.replace(SMALL, fallback_progress=False)
+    assert switch_fallback(True, ev, 0.4, ours) is False  # 0.1 m closer: off
+    assert switch_fallback(True, ev, 0.4, paper) is True
+    ev.goal_distance[1] = 0.01
+    assert switch_fallback(True, ev, 0.4, paper) is False
+    ev.min_clearance[:] = -0.01  # every prediction collides: on, in both
+    assert switch_fallback(False, ev, 0.4, ours) is True
+    assert switch_fallback(False, ev, 0.4, paper) is True

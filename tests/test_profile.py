@@ -107,6 +107,11 @@ def test_paper_profile_icf_moves_before_its_first_plan_and_makes_plan_agents_onl
                 assert float(agent.params.k_posture) == 0.0 and not agent.pinned
                 assert float(agent.params.track) == 0.0
         assert decision.info["best_label"].startswith("plan1:")
+        # predictions continue: every plan agent's now covers one chunk from where it started
+        for agent in planner.pool.slots:
+            if agent is not None:
+                assert agent.prediction is not None
+                assert agent.prediction.steps == planner.config.horizon
     finally:
         planner.close()
 
@@ -115,6 +120,16 @@ def test_default_profile_is_this_librarys_system():
     p = PROFILES["default"]
     assert isinstance(p, Profile) and p.first_plan_wait and p.followers and p.posture_pull
     assert (p.plan_budget, p.replan, p.first_budget) == (0.8, 1.0, 10.0)
+
+
+def test_profiles_set_the_pool_rules(static1):
+    """The paper's predictions continue in chunks and its fallback ends only at the goal; the
+    default's restart and end on progress; an explicit pool config keeps its sizes."""
+    sc, world = static1
+    for name, continued in (("paper", True), ("default", False)):
+        planner = ICFPlanner(world, sc, profile=PROFILES[name], config=PoolConfig(capacity=5))
+        cfg = planner.config
+        assert (cfg.continued, cfg.fallback_progress, cfg.capacity) == (continued, not continued, 5)
 
 
 def test_ablation_profiles_each_take_one_field_from_the_paper():

@@ -19,7 +19,7 @@ one) the one that stays free longest wins. Weights are a pytree, so batches can 
 from __future__ import annotations
 
 import jax.numpy as jnp
-from jaxtyping import Array, Float
+from jaxtyping import Array, Bool, Float
 
 from .._pytree import PyTree
 from ..robot.so3 import rotation_error
@@ -76,25 +76,92 @@ class CostTerms(PyTree):
     total: Float[Array, ""]
 
 
-def trajectory_cost(trace: AgentTrace, world: World, w: CostWeights) -> CostTerms:
-    """Cost of one agent's trace (vmap it over a batch of traces)."""
+class CostStats(PyTree):
+    """What the cost needs of a trace, in a form that merges: a prediction made in chunks
+    (the paper's n_ps steps at a time) has the cost of the whole trace from its chunks' stats
+    (:func:`merge_stats`). Distances in m."""
+
+    samples: Float[Array, ""]  # trace samples counted
+    goal_distance: Float[Array, ""]  # end effector to goal at the last sample
+    rotation_error: Float[Array, ""]  # norm of the orientation error at the last sample
+    path: Float[Array, ""]  # end-effector path length
+    min_clearance: Float[Array, ""]
+    joint_sum: Float[Array, ""]  # sum over samples of the squared joint-limit proximity
+    manip_sum: Float[Array, ""]  # sum over samples of 1 / (manipulability + 1e-3)
+    ws_sum: Float[Array, ""]  # sum of squared workspace excursions
+    first_hit: Float[Array, ""]  # samples before the first colliding one (= samples if none)
+
+
+def trace_stats(
+    trace: AgentTrace, world: World, w: CostWeights, skip_first: Bool[Array, ""] | bool = False
+) -> CostStats:
+    """The stats of one trace; ``skip_first`` leaves its first sample out of the per-sample
+    sums (a chunk continuing a trace starts at that trace's last sample)."""
     model = world.model
-    goal = w.k_goal * jnp.linalg.norm(trace.ee_pos[-1] - world.goal_pos)
-    rot = w.k_rot * jnp.linalg.norm(rotation_error(world.goal_rot, trace.ee_rot[-1]))
-    path = w.k_path * jnp.sum(jnp.linalg.norm(jnp.diff(trace.ee_pos, axis=0), axis=-1))
-    min_clear = jnp.min(trace.clearance)
-    safety = w.k_safe / jnp.maximum(min_clear, 1e-3)
+    dtype = trace.clearance.dtype
+    keep = jnp.ones(trace.clearance.shape, dtype).at[0].set(jnp.where(skip_first, 0.0, 1.0))
     to_limit = jnp.minimum(trace.q - model.q_lower, model.q_upper - trace.q)
-    joint = w.k_joint * jnp.mean(jnp.sum(jnp.maximum(0.0, w.joint_margin - to_limit) ** 2, -1))
-    manip = w.k_manip * jnp.mean(1.0 / (trace.manipulability + 1e-3))
+    joint = jnp.sum(jnp.maximum(0.0, w.joint_margin - to_limit) ** 2, -1)
     excursion = jnp.maximum(0.0, w.workspace_low - trace.ee_pos) + jnp.maximum(
         0.0, trace.ee_pos - w.workspace_high
     )
-    ws = w.k_ws * jnp.sum(excursion**2)
-    hits = trace.clearance < 0.0
-    steps = trace.clearance.shape[0]
-    first = jnp.where(jnp.any(hits), jnp.argmax(hits), steps)
-    collision = w.k_collision * (steps - first) / steps
+    hits = (trace.clearance < 0.0) & (keep > 0)
+    samples = jnp.sum(keep)
+    first = jnp.where(jnp.any(hits), jnp.sum(keep * (jnp.cumsum(hits) == 0)), samples)
+    return CostStats(
+        samples=samples,
+        goal_distance=jnp.linalg.norm(trace.ee_pos[-1] - world.goal_pos),
+        rotation_error=jnp.linalg.norm(rotation_error(world.goal_rot, trace.ee_rot[-1])),
+        path=jnp.sum(jnp.linalg.norm(jnp.diff(trace.ee_pos, axis=0), axis=-1)),
+        min_clearance=jnp.min(jnp.where(keep > 0, trace.clearance, jnp.inf)),
+        joint_sum=jnp.sum(keep * joint),
+        manip_sum=jnp.sum(keep / (trace.manipulability + 1e-3)),
+        ws_sum=jnp.sum(keep[:, None] * excursion**2),
+        first_hit=first.astype(dtype),
+    )
+
+
+def empty_stats(dtype=jnp.float32) -> CostStats:
+    """The stats of no trace: :func:`merge_stats` (empty, s) is s."""
+    zero = jnp.zeros((), dtype)
+    return CostStats(
+        samples=zero,
+        goal_distance=zero,
+        rotation_error=zero,
+        path=zero,
+        min_clearance=jnp.full((), jnp.inf, dtype),
+        joint_sum=zero,
+        manip_sum=zero,
+        ws_sum=zero,
+        first_hit=zero,
+    )
+
+
+def merge_stats(a: CostStats, b: CostStats) -> CostStats:
+    """The stats of trace ``a`` continued by trace ``b``."""
+    return CostStats(
+        samples=a.samples + b.samples,
+        goal_distance=b.goal_distance,
+        rotation_error=b.rotation_error,
+        path=a.path + b.path,
+        min_clearance=jnp.minimum(a.min_clearance, b.min_clearance),
+        joint_sum=a.joint_sum + b.joint_sum,
+        manip_sum=a.manip_sum + b.manip_sum,
+        ws_sum=a.ws_sum + b.ws_sum,
+        first_hit=jnp.where(a.first_hit < a.samples, a.first_hit, a.samples + b.first_hit),
+    )
+
+
+def stats_cost(s: CostStats, w: CostWeights) -> CostTerms:
+    """The weighted terms of the module docstring's cost from a trace's stats."""
+    goal = w.k_goal * s.goal_distance
+    rot = w.k_rot * s.rotation_error
+    path = w.k_path * s.path
+    safety = w.k_safe / jnp.maximum(s.min_clearance, 1e-3)
+    joint = w.k_joint * s.joint_sum / s.samples
+    manip = w.k_manip * s.manip_sum / s.samples
+    ws = w.k_ws * s.ws_sum
+    collision = w.k_collision * (s.samples - s.first_hit) / s.samples
     total = goal + rot + path + safety + joint + manip + ws + collision
     return CostTerms(
         goal=goal,
@@ -107,3 +174,8 @@ def trajectory_cost(trace: AgentTrace, world: World, w: CostWeights) -> CostTerm
         collision=collision,
         total=total,
     )
+
+
+def trajectory_cost(trace: AgentTrace, world: World, w: CostWeights) -> CostTerms:
+    """Cost of one agent's trace (vmap it over a batch of traces)."""
+    return stats_cost(trace_stats(trace, world, w), w)

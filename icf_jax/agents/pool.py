@@ -2,26 +2,39 @@
 
 An agent is one parameter set (gains, nullspace weight) with one field-vector set
 ``field[cp, obstacle]`` (a ``ControlParams``). The pool holds at most ``capacity`` agents; each
-cycle every agent is rolled out from the real robot's current state for ``horizon`` steps of
-``agent_dt`` (the paper's n_ps) in a snapshot of the world, evaluated with the cost function, and
-queued again from the new real state at the next cycle (a batch evaluates all agents at once, so
-no agent waits for a compute slot). Empty slots are filled with a copy of an agent and masked, so
-the batch shape never changes and creating or deleting agents never recompiles.
+cycle every agent predicts ``horizon`` steps of ``agent_dt`` (the paper's n_ps) in a snapshot of
+the world and is evaluated with the cost function. Where the prediction starts is
+``PoolConfig.continued``:
+
+- restarted (``False``, this library's default): every cycle from the real robot's current
+  state, so each prediction covers the next ``horizon`` steps;
+- continued (``True``, the paper's section 4.3): an agent goes on from where its prediction
+  ended, chunk after chunk of n_ps steps, until it reaches the goal, collides or has predicted
+  ``prediction_limit`` seconds; its cost is that of the whole prediction from the real robot's
+  current time on (``cost.merge_stats``). The paper's waiting queue hands agents to a few
+  compute slots in turn; here the batch is the slots, so every agent gets its next chunk every
+  cycle and none waits. Pinned agents restart every cycle.
+
+Empty slots are filled with a copy of an agent and masked, so the batch shape never changes and
+creating or deleting agents never recompiles (both modes run the same compiled function).
 
 What the pool decides (host side, NumPy):
 
 - selection with hysteresis: a new best agent replaces the current one only if its cost is below
   ``hysteresis`` (0.9) times the current best's cost of the same cycle;
-- deletion: an agent whose previous prediction, at the current time, is more than ``deviation``
-  from the real end effector is removed (the real robot went elsewhere); the best and pinned
-  agents are kept;
+- deletion: an agent whose prediction, at the current time, is more than ``deviation`` from the
+  real end effector is removed (the real robot went elsewhere); pinned agents are kept, and the
+  best one too where predictions restart (continued, any trajectory point that deviates deletes
+  its agent, as the paper has it);
 - admission: a new agent takes a free slot, or replaces the worst agent (not the best, not a
   pinned one, not one admitted since the last evaluation) whose cost is above the cost of the
   agent it was derived from; agents with the same gains and (nearly) the same field vectors as
   one that stays (any agent but the one the newcomer replaces) are refused;
 - the fallback (:func:`switch_fallback`): on when no prediction is collision-free, off again as
-  soon as one is feasible — collision-free and ending at the goal or at least ``progress``
-  closer to it than the robot is now.
+  soon as one is feasible — collision-free and ending at the goal, or (``fallback_progress``,
+  this library's default) at least ``progress`` closer to it than the robot is now. The paper
+  (section 4.4) switches it off only on a feasible trajectory to the goal, and on also when no
+  prediction matches the real robot any more (every agent deleted): ``fallback_progress=False``.
 """
 
 from __future__ import annotations
@@ -38,7 +51,16 @@ from ..control import ControlParams
 from ..robot.kinematics import end_effector_position
 from ..world.scene import World
 from .batch import AgentTrace, predict_batch, snapshot_world
-from .cost import CostTerms, CostWeights, default_cost_weights, trajectory_cost
+from .cost import (
+    CostStats,
+    CostTerms,
+    CostWeights,
+    default_cost_weights,
+    empty_stats,
+    merge_stats,
+    stats_cost,
+    trace_stats,
+)
 from .rollout import RobotState
 
 
@@ -55,13 +77,23 @@ class PoolConfig:
     goal_tolerance: float = 0.02  # a prediction ending this close to the goal reached it
     progress: float = 0.01  # a feasible prediction ends at least this much closer to the goal
     duplicate: float = 0.2  # field sets closer than this (max abs difference) are duplicates
+    continued: bool = False  # predictions go on chunk after chunk (module docstring)
+    prediction_limit: float = 30.0  # s: a continued prediction stops after this much
+    fallback_progress: bool = True  # progress toward the goal also ends the fallback
 
     def __post_init__(self):
         for name in ("capacity", "horizon"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
                 raise ValueError(f"PoolConfig.{name} must be a positive integer, got {value!r}")
-        for name in ("agent_dt", "period", "deviation", "goal_tolerance", "duplicate"):
+        for name in (
+            "agent_dt",
+            "period",
+            "deviation",
+            "goal_tolerance",
+            "duplicate",
+            "prediction_limit",
+        ):
             value = getattr(self, name)
             if not np.isfinite(value) or value <= 0:
                 raise ValueError(f"PoolConfig.{name} must be finite and > 0, got {value!r}")
@@ -80,18 +112,34 @@ class Agent:
     # (e.g. a plan follower, re-anchored at the real state every cycle)
     pinned: bool = False
     plan: int | None = None  # the global plan whose reference it follows (plan followers)
+    prediction: Prediction | None = None  # its continued prediction so far (PoolConfig.continued)
+
+
+@dataclasses.dataclass
+class Prediction:
+    """A continued prediction (host side): where it started and ended, and its cost stats."""
+
+    origin: float  # real time it starts from [s]
+    q: np.ndarray  # joint positions and velocities at its end
+    dq: np.ndarray
+    steps: int  # agent steps predicted so far
+    ee: np.ndarray  # (steps + 1, 3) end-effector positions, agent_dt apart from ``origin``
+    stats: CostStats  # NumPy leaves
+    done: bool = False  # reached the goal, collided or ran out: no further chunks
 
 
 @dataclasses.dataclass
 class Evaluation:
     """One cycle's predictions and costs of every slot (NumPy; inactive slots: cost inf)."""
 
-    t: float  # real time the predictions start from [s]
+    t: float  # real time of the evaluation [s]
     active: np.ndarray  # (capacity,) bool
     cost: np.ndarray  # (capacity,)
     terms: dict[str, np.ndarray]  # weighted cost terms, each (capacity,)
-    min_clearance: np.ndarray  # (capacity,) [m]
-    goal_distance: np.ndarray  # (capacity,) end-effector goal distance at the horizon [m]
+    min_clearance: np.ndarray  # (capacity,) over each whole prediction [m]
+    goal_distance: np.ndarray  # (capacity,) end-effector goal distance where it ends [m]
+    # this cycle's chunk of each prediction, starting ``offset`` [s] after ``t``
+    offset: np.ndarray  # (capacity,)
     ee_pos: np.ndarray  # (capacity, horizon + 1, 3)
     cp_pos: np.ndarray  # (capacity, horizon + 1, k, 3)
     cp_distance: np.ndarray  # (capacity, horizon + 1, k + 1, num_obstacles)
@@ -100,25 +148,33 @@ class Evaluation:
 @functools.partial(jax.jit, static_argnames="horizon")
 def _evaluate(
     params: ControlParams,
-    q: jax.Array,
-    dq: jax.Array,
+    start: RobotState,
     t: jax.Array,
     world: World,
     weights: CostWeights,
     horizon: int,
-) -> tuple[AgentTrace, CostTerms]:
+    prior: CostStats,
+    continued: jax.Array,
+    advance: jax.Array,
+    consumed: jax.Array,
+) -> tuple[RobotState, AgentTrace, CostStats, CostTerms]:
+    """Every slot's next chunk from ``start`` (agent time ``start.t`` after real time ``t``) and
+    the stats of its whole prediction: the chunk's alone, or ``prior``'s merged with it where
+    ``continued``, or ``prior`` unchanged where not ``advance``. The cost counts the path from
+    the real robot's current time on: ``consumed`` [m] of each prediction lies behind it."""
     snap = snapshot_world(world, t)
-    n = params.dt.shape[0]
-    zeros = jnp.zeros((n,), q.dtype)
-    state = RobotState(
-        q=jnp.broadcast_to(q, (n, *q.shape)),
-        dq=jnp.broadcast_to(dq, (n, *dq.shape)),
-        t=zeros,
-        fallback=zeros,
-    )
-    _, trace = predict_batch(params, state, snap, horizon)
-    cost = jax.vmap(trajectory_cost, in_axes=(0, None, None))(trace, snap, weights)
-    return trace, cost
+    final, trace = predict_batch(params, start, snap, horizon)
+    stats_of = jax.vmap(trace_stats, in_axes=(0, None, None, 0))
+    chunk = stats_of(trace, snap, weights, continued)
+    merged = jax.vmap(merge_stats)(prior, chunk)
+
+    def pick(m, c, p):
+        return jnp.where(advance, jnp.where(continued, m, c), p)
+
+    stats = jax.tree.map(pick, merged, chunk, prior)
+    ahead = stats.replace(path=stats.path - consumed)
+    terms = jax.vmap(stats_cost, in_axes=(0, None))(ahead, weights)
+    return final, trace, stats, terms
 
 
 class AgentPool:
@@ -210,7 +266,7 @@ class AgentPool:
         version of it: no admission rules, its last cost stays until the next evaluation)."""
         if self.slots[slot] is None:
             raise ValueError(f"slot {slot} is empty; use add()")
-        self.slots[slot] = agent
+        self.slots[slot] = dataclasses.replace(agent, prediction=None)  # it predicts anew
 
     def remove(self, slot: int) -> None:
         if self.slots[slot] is not None:
@@ -226,47 +282,97 @@ class AgentPool:
 
     # -- one cycle ----------------------------------------------------------------------------
     def prune(self, q: np.ndarray, t: float) -> list[int]:
-        """Delete agents whose last prediction at time ``t`` is more than ``deviation`` from the
-        real end effector at joint positions ``q`` (the best agent is kept)."""
+        """Delete agents whose prediction at time ``t`` is more than ``deviation`` from the real
+        end effector at joint positions ``q`` (see the module docstring for who is kept)."""
         last = self.last
         if last is None:
             return []
-        index = int(round((t - last.t) / self.config.agent_dt))
-        if not 0 <= index <= self.config.horizon:
-            return []
+        cfg = self.config
         ee = np.asarray(end_effector_position(self.world.model, jnp.asarray(q)))
         gone = []
         for i, agent in enumerate(self.slots):
-            if agent is None or i == self.best or agent.pinned or not last.active[i]:
+            if agent is None or agent.pinned:
                 continue
-            if np.linalg.norm(last.ee_pos[i, index] - ee) > self.config.deviation:
+            if cfg.continued:
+                p = agent.prediction
+                if p is None:
+                    continue
+                index = min(max(int(round((t - p.origin) / cfg.agent_dt)), 0), p.steps)
+                predicted = p.ee[index]
+            else:
+                index = int(round((t - last.t) / cfg.agent_dt))
+                if i == self.best or not last.active[i] or not 0 <= index <= cfg.horizon:
+                    continue
+                predicted = last.ee_pos[i, index]
+            if np.linalg.norm(predicted - ee) > cfg.deviation:
                 self.remove(i)
                 gone.append(i)
         return gone
 
     def evaluate(self, state: RobotState) -> Evaluation:
-        """Roll every agent out from ``state`` (real time ``state.t``) and cost it."""
+        """Predict every agent's next chunk (from ``state``, real time ``state.t``, or from where
+        its prediction ended) and cost its prediction."""
         active = self.active
         if not active.any():
             raise RuntimeError("the agent pool is empty; add an agent first")
+        cfg = self.config
+        now = float(state.t)
         first = next(a for a in self.slots if a is not None)
         agents = [a if a is not None else first for a in self.slots]
         params = jax.tree.map(lambda *xs: np.stack(xs), *[a.params for a in agents])  # host stack
-        # moving obstacles are predicted at constant velocity: snapshot at the real time
-        trace, terms = _evaluate(
-            params, state.q, state.dq, state.t, self.world, self.weights, self.config.horizon
+        n = len(agents)
+        dtype = np.dtype(self.world.model.dtype)
+        q0 = np.repeat(np.asarray(state.q, dtype)[None], n, axis=0)
+        dq0 = np.repeat(np.asarray(state.dq, dtype)[None], n, axis=0)
+        t0 = np.zeros(n, dtype)
+        continued = np.zeros(n, bool)
+        advance = np.ones(n, bool)
+        consumed = np.zeros(n, dtype)
+        empty = jax.tree.map(np.asarray, empty_stats(dtype))
+        priors = [empty] * n
+        predictions = [self._prediction(i) for i in range(n)]
+        for i, p in enumerate(predictions):
+            if p is None:
+                continue
+            priors[i] = p.stats
+            behind = min(max(int(round((now - p.origin) / cfg.agent_dt)), 0), p.steps)
+            consumed[i] = np.sum(np.linalg.norm(np.diff(p.ee[: behind + 1], axis=0), axis=-1))
+            if p.done:
+                advance[i] = False
+            else:
+                continued[i] = True
+                q0[i], dq0[i] = p.q, p.dq
+                t0[i] = max(p.origin + p.steps * cfg.agent_dt - now, 0.0)
+        prior = jax.tree.map(lambda *xs: np.stack(xs), *priors)
+        start = RobotState(
+            q=jnp.asarray(q0), dq=jnp.asarray(dq0), t=jnp.asarray(t0), fallback=jnp.zeros(n, dtype)
         )
-        trace, terms = jax.device_get((trace, terms))
+        # moving obstacles are predicted at constant velocity: snapshot at the real time
+        out = _evaluate(
+            params,
+            start,
+            state.t,
+            self.world,
+            self.weights,
+            cfg.horizon,
+            prior,
+            continued,
+            advance,
+            consumed,
+        )
+        final, trace, stats, terms = jax.device_get(out)
+        if cfg.continued:
+            self._continue(final, trace, stats, active, continued, advance, now)
         cost = np.where(active, np.asarray(terms.total, dtype=np.float64), np.inf)
         cost = np.where(np.isfinite(cost), cost, np.inf)  # a diverged prediction never wins
-        goal = np.asarray(self.world.goal_pos)
         ev = Evaluation(
-            t=float(state.t),
+            t=now,
             active=active,
             cost=cost,
             terms={f.name: np.asarray(getattr(terms, f.name)) for f in dataclasses.fields(terms)},
-            min_clearance=np.min(trace.clearance, axis=1),
-            goal_distance=np.linalg.norm(trace.ee_pos[:, -1] - goal, axis=-1),
+            min_clearance=np.asarray(stats.min_clearance),
+            goal_distance=np.asarray(stats.goal_distance),
+            offset=t0.astype(np.float64),
             ee_pos=np.asarray(trace.ee_pos),
             cp_pos=np.asarray(trace.cp_pos),
             cp_distance=np.asarray(trace.cp_distance),
@@ -274,6 +380,35 @@ class AgentPool:
         self.last = ev
         self.fresh.clear()
         return ev
+
+    def _prediction(self, slot: int) -> Prediction | None:
+        """The continued prediction slot ``slot`` goes on from (None: it starts anew)."""
+        agent = self.slots[slot]
+        if not self.config.continued or agent is None or agent.pinned:
+            return None
+        return agent.prediction
+
+    def _continue(self, final, trace, stats, active, continued, advance, now: float) -> None:
+        """Store each agent's prediction after this cycle's chunk (continued predictions)."""
+        cfg = self.config
+        for i, agent in enumerate(self.slots):
+            if agent is None or not active[i] or not advance[i]:
+                continue
+            s = jax.tree.map(lambda x, i=i: np.asarray(x[i]), stats)
+            if continued[i]:
+                p = agent.prediction
+                assert p is not None
+                p.ee = np.concatenate([p.ee, trace.ee_pos[i, 1:]])
+                p.steps += cfg.horizon
+                p.q, p.dq, p.stats = final.q[i], final.dq[i], s
+            else:
+                p = Prediction(now, final.q[i], final.dq[i], cfg.horizon, trace.ee_pos[i], s)
+                agent.prediction = p
+            p.done = bool(
+                s.goal_distance < cfg.goal_tolerance
+                or s.first_hit < s.samples
+                or p.steps * cfg.agent_dt >= cfg.prediction_limit - 1e-9
+            )
 
     def select(self, ev: Evaluation, allowed: list[int] | None = None) -> int:
         """The best agent after this cycle, switching only below ``hysteresis`` x the current;
@@ -315,8 +450,9 @@ def switch_fallback(
 ) -> bool:
     """The fallback's next state after an evaluation (see the module docstring)."""
     safe = ev.active & (ev.min_clearance > 0)
-    reached = ev.goal_distance < cfg.goal_tolerance
-    feasible = safe & (reached | (ev.goal_distance < goal_distance_now - cfg.progress))
+    feasible = safe & (ev.goal_distance < cfg.goal_tolerance)
+    if cfg.fallback_progress:
+        feasible |= safe & (ev.goal_distance < goal_distance_now - cfg.progress)
     if not safe.any():
         return True
     if feasible.any():

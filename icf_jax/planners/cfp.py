@@ -133,7 +133,7 @@ class EncounterSpawner:
                 nxt = np.concatenate([ev.ee_pos[a, hi][None], ev.cp_pos[a, hi]])
                 prv = np.concatenate([ev.ee_pos[a, lo][None], ev.cp_pos[a, lo]])
                 vel = (nxt - prv) / max(hi - lo, 1) / cfg.agent_dt
-                sets = self.field_sets(ev.t, e * cfg.agent_dt, points, vel)
+                sets = self.field_sets(ev.t, ev.offset[a] + e * cfg.agent_dt, points, vel)
                 events += 1
                 parent = np.asarray(agent.params.field)
                 for label, new in zip(self.labels(), sets, strict=True):

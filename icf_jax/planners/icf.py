@@ -27,8 +27,11 @@ the agents carry on.
 
 All of the above is the ``default`` profile (``planners.profile``); the ``paper`` profile plans
 with 0.2 s every 0.2 s, lands a lockstep plan once its own planning time has passed, lets the
-robot move on the reactive controller until then, and makes only the plan's agents (no
-heuristic, encounter or plan-following agents, no posture pull).
+robot move on the reactive controller until then, makes only the plan's agents (no heuristic,
+encounter or plan-following agents, no posture pull), continues their predictions toward the
+goal chunk by chunk, and switches the fallback as section 4.4 does: on when every agent was
+deleted for deviating from the real robot, off on a feasible trajectory to the goal. While no
+agent exists the robot drives on the last selected agent's parameters.
 """
 
 from __future__ import annotations
@@ -63,7 +66,7 @@ from ..world.scenarios import Scenario
 from ..world.scene import World, scene_cloud
 from .cfp import EncounterSpawner, heuristic_field_sets
 from .planner import Decision, Refiner, agent_decision, sense_agents
-from .profile import PROFILES, Profile, profile_params
+from .profile import PROFILES, Profile, pool_config, profile_params
 
 ROOT_HEURISTICS = ("goal", "goal_line", "random", "random")
 # Plan-following agents (beyond the paper, docs/planners.md): the joints follow the latest plan,
@@ -142,7 +145,8 @@ class ICFPlanner:
         # of the latest FOLLOWED_PLANS plans
         self.followers = followers
         capacity = 16 + FOLLOWED_PLANS * len(followers)
-        self.pool = AgentPool(world, config or PoolConfig(capacity=capacity))
+        config = pool_config(profile, config or PoolConfig(capacity=capacity))
+        self.pool = AgentPool(world, config)
         self.config = self.pool.config
         self.period = self.config.period
         self.global_planner = global_planner
@@ -176,6 +180,7 @@ class ICFPlanner:
         self.worker: PlannerWorker | None = None
         self.pending: PlanResponse | None = None  # a plan back from the worker, not landed yet
         self.fallback = False
+        self.last_params: ControlParams | None = None  # the last decision's
         self.plan_ms: list[float] = []
         self.requests = 0
         self.plans: dict[str, int] = {}
@@ -365,6 +370,7 @@ class ICFPlanner:
         if self.worker is None:
             self.worker = PlannerWorker(seed=self.seed)
         self.pool.clear()
+        self.last_params = None
         self.progress.clear()
         self.committed_at = None
         # heuristic agents (as CFP's first ones) stay in the pool next to the plans' agents: the
@@ -400,6 +406,9 @@ class ICFPlanner:
         self._follow_from(state)
         pool.prune(np.asarray(state.q), float(state.t))
         if not pool.active.any():  # no plan yet (profile without heuristic agents or wait)
+            # the paper's rule: no prediction matches the real robot any more
+            if pool.created and not self.config.fallback_progress:
+                self.fallback = True
             self.plan_ms.append((time.perf_counter() - t0) * 1e3)
             return self._reactive(state)
         ev = pool.evaluate(state)
@@ -410,14 +419,16 @@ class ICFPlanner:
         if self.refiner is not None:
             self.refiner(pool, state)
         self.fallback = decision.fallback
+        self.last_params = decision.params
         self.plan_ms.append((time.perf_counter() - t0) * 1e3)
         return decision
 
     def _reactive(self, state: RobotState) -> Decision:
-        """Before any agent exists: the reactive controller with the base parameters and
-        B_best's default (the goal heuristic's field vectors); the fallback as it was."""
-        params = self.base.replace(
-            field=self.default_field,
+        """While no agent exists: the reactive controller with the last selected agent's
+        parameters, before any with the base parameters and B_best's default (the goal
+        heuristic's field vectors)."""
+        params = self.last_params or self.base.replace(field=self.default_field)
+        params = params.replace(
             dt=jnp.asarray(self.real_dt, self.base.dt.dtype),
             ref_t0=jnp.asarray(float(state.t), self.base.dt.dtype),
         )

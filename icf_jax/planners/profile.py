@@ -8,9 +8,6 @@ paper's system as written (sections 2.5, 4 and 5). An ablation switches one fiel
 ``default`` at a time (``dataclasses.replace``), so results can say which departure earns which
 success.
 
-Not yet part of ``paper`` (still ours in both profiles, docs/planners.md): the agents restart
-every cycle from the real state for ``horizon`` steps, where the paper's predict on toward the
-goal in chunks of n_ps steps with a waiting queue; and the fallback's on/off rule.
 """
 
 from __future__ import annotations
@@ -18,6 +15,8 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+
+from ..agents.pool import PoolConfig
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,6 +38,12 @@ class Profile:
     encounter_agents: bool = True  # CFP's creation when a prediction meets an obstacle
     followers: bool = True  # plan-following agents (and the commitment to them)
     derived: tuple[str, ...] = ("posture", "manip", "weak")  # ICF's parameter sets beyond P_best
+    # the agents' predictions restart from the real state every cycle (else they continue in
+    # chunks of n_ps steps toward the goal: PoolConfig.continued)
+    restarted_predictions: bool = True
+    # the fallback goes off on a feasible prediction that gets closer to the goal, not only on
+    # one that reaches it; and stays as it is when every agent was deleted (PoolConfig)
+    fallback_progress: bool = True
     # the control law
     vlc_scales_rotation: bool = False  # k_vlc also scales the rotational VLC force (eq. 1)
 
@@ -63,7 +68,9 @@ PROFILES: dict[str, Profile] = {
     "default": Profile("default"),
     # sections 4 and 5: T_global = 0.2 s, plans from the moving robot's current state, new agents
     # only from each plan (its three field-vector sets x P_best and the other parameter sets:
-    # the nullspace manipulability force and scaled gains), eq. 1's k_vlc on the whole f_vlc
+    # the nullspace manipulability force and scaled gains), predictions continued toward the goal
+    # in n_ps-step chunks and deleted on deviation (4.3), the fallback on while no prediction
+    # matches and off on a feasible trajectory to the goal (4.4), eq. 1's k_vlc on the whole f_vlc
     "paper": Profile(
         "paper",
         plan_budget=0.2,
@@ -76,6 +83,8 @@ PROFILES: dict[str, Profile] = {
         encounter_agents=False,
         followers=False,
         derived=("manip", "weak"),
+        restarted_predictions=False,
+        fallback_progress=False,
         vlc_scales_rotation=True,
     ),
 }
@@ -104,6 +113,15 @@ def profile(name: str | Profile) -> Profile:
     if name not in PROFILES:
         raise ValueError(f"unknown profile {name!r}; expected one of {sorted(PROFILES)}")
     return PROFILES[name]
+
+
+def pool_config(profile: Profile, config: PoolConfig) -> PoolConfig:
+    """``config`` with the pool rules the profile sets."""
+    return dataclasses.replace(
+        config,
+        continued=not profile.restarted_predictions,
+        fallback_progress=profile.fallback_progress,
+    )
 
 
 def profile_params(profile: Profile) -> dict[str, float]:
