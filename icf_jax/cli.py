@@ -373,6 +373,21 @@ def _bench(args: argparse.Namespace) -> int:
         from .bench.table import markdown as table_markdown
 
         print(table_markdown(report["rows"]))
+    elif args.suite == "ablation":
+        from .bench.ablation import bench_ablation
+        from .bench.ablation import markdown as ablation_markdown
+
+        report = bench_ablation(
+            args.out,
+            seeds=args.seeds,
+            n=args.n,
+            method=args.method,
+            names=args.variants,
+            scenarios=args.scenarios,
+            budget=args.budget,
+            backend=backend,
+        )
+        print(ablation_markdown(report["rows"]))
     elif args.suite == "random":
         from .bench.suite import RANDOM_METHODS, bench_random, markdown
 
@@ -424,7 +439,8 @@ def _replay(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .planners.profile import PROFILES
+    from .bench.table import SCENARIOS as TABLE_SCENARIOS
+    from .planners.profile import ABLATION_VARIANTS, PROFILES
 
     parser = argparse.ArgumentParser(prog="icf", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -517,7 +533,7 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument("--urdf", help="show this URDF's visual meshes (same arm)")
     replay.add_argument("--record", help="write the whole run as a .viser recording first")
     replay.set_defaults(func=_replay)
-    bench = sub.add_parser("bench", help="benchmark suites: table, random, mbm")
+    bench = sub.add_parser("bench", help="benchmark suites: table, random, mbm, ablation")
     suites = bench.add_subparsers(dest="suite", required=True)
     table = suites.add_parser("table", help="the paper's comparison table on the five scenarios")
     table.add_argument(
@@ -563,8 +579,37 @@ def build_parser() -> argparse.ArgumentParser:
         "--urdf",
         help="robot URDF (default: panda_mbm/panda_spherized.urdf beside PATH or above it)",
     )
+    abl = suites.add_parser(
+        "ablation",
+        help="ICF with each of this library's departures from the paper switched off, and the "
+        "paper profile (docs/results.md)",
+    )
+    abl.add_argument("--seeds", type=_integer(1), default=10, help="runs per scenario")
+    abl.add_argument(
+        "--n", type=_integer(0), default=200, help="randomized scenarios (0: scenarios only)"
+    )
+    abl.add_argument(
+        "--method",
+        choices=("icf-prm", "icf-rrtstar", "icf-rrtconnect"),
+        default="icf-prm",
+        help="the ICF method varied",
+    )
+    abl.add_argument(
+        "--variants",
+        nargs="+",
+        choices=ABLATION_VARIANTS,
+        help="some of the variants (default: all)",
+    )
+    abl.add_argument(
+        "--scenarios",
+        nargs="+",
+        choices=TABLE_SCENARIOS,
+        default=list(TABLE_SCENARIOS),
+        help="some of the five scenarios",
+    )
     for p in (table, rnd, mbm):
         p.add_argument("--methods", nargs="+", help="methods to run (default: the suite's)")
+    for p in (table, rnd, mbm, abl):
         p.add_argument("--out", help="output folder (default: out/bench-SUITE)")
         p.add_argument(
             "--jobs",

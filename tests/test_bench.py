@@ -11,6 +11,8 @@ import numpy as np
 import pytest
 from conftest import MBM, run_icf
 
+from icf_jax.bench.ablation import markdown as ablation_markdown
+from icf_jax.bench.ablation import summarize as ablation_summary
 from icf_jax.bench.runs import RunLog, failure_cause
 from icf_jax.bench.suite import bench_mbm, bench_random, wilson
 from icf_jax.bench.table import PAPER, bench_table
@@ -30,6 +32,41 @@ def test_failure_causes():
     assert failure_cause({**base, "reason": "no global plan (no path)"}) == "no global plan"
     icf = {"plan_requests": 4, "plan_results": {"no path": 4}}
     assert failure_cause({**base, "reason": "timeout", "planner": icf}) == "no global plan"
+
+
+def test_ablation_report_from_run_records():
+    """Per variant: successes with Wilson intervals, per-scene counts, failures by cause and
+    the mean path length over the successes, on both parts."""
+
+    def rec(method, problem, seed, ok, length=1.0, cause="collision"):
+        return {"method": method, "problem": problem, "seed": seed, "success": ok,
+                "cause": "success" if ok else cause, "path_length": length,
+                "duration": 2 * length}  # fmt: skip
+
+    scenes = [
+        rec("icf-prm", "static1", 0, True, 1.0),
+        rec("icf-prm", "static1", 1, True, 2.0),
+        rec("icf-prm", "complex", 0, False),
+        rec("icf-prm@paper", "static1", 0, False, cause="stalled"),
+        rec("icf-prm@paper", "static1", 1, True, 3.0),
+    ]
+    random = [rec("icf-prm", "random0", 0, True, 0.5), rec("icf-prm@paper", "random0", 0, False)]
+    rows = {
+        r["variant"]: r for r in ablation_summary(scenes, random, "icf-prm", ["default", "paper"])
+    }
+    d, p = rows["default"], rows["paper"]
+    assert (d["scenes"]["successes"], d["scenes"]["runs"]) == (2, 3)
+    assert d["scenes"]["ci95"] == pytest.approx(list(wilson(2, 3)))
+    assert d["scenes"]["length_m"] == pytest.approx(1.5) and d["per_scene"] == {
+        "static1": 2,
+        "complex": 0,
+    }
+    assert d["scenes"]["failures"] == {"collision": 1} and d["random"]["successes"] == 1
+    assert p["scenes"]["failures"] == {"stalled": 1} and p["random"]["failures"] == {"collision": 1}
+    md = ablation_markdown(list(rows.values()))
+    lo, hi = wilson(2, 3)
+    assert f"| default | 2/3 ({100 * lo:.0f}-{100 * hi:.0f} %) | 1.50 | 2 | 0 |" in md
+    assert md.splitlines()[-1].endswith("| collision 1, stalled 1 |")
 
 
 @pytest.mark.slow
@@ -106,6 +143,8 @@ def test_cli_bench_errors(tmp_path):
     assert bad.returncode == 2 and "unknown method 'nope'" in bad.stderr
     bad = run_icf("bench", "mbm", str(tmp_path / "missing"), "--out", str(tmp_path))
     assert bad.returncode == 2 and "not a folder" in bad.stderr
+    bad = run_icf("bench", "ablation", "--variants", "no-idea", "--out", str(tmp_path))
+    assert bad.returncode == 2 and "invalid choice: 'no-idea'" in bad.stderr
 
 
 def test_problem_selection_and_urdf_lookup(tmp_path):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -27,18 +28,6 @@ def _outcomes(records: list[dict]) -> dict:
     return {(r["method"], r["problem"]): tuple(r[k] for k in OUTCOME) for r in records}
 
 
-@pytest.mark.slow
-def test_ray_gives_the_records_of_the_process_pool(tmp_path):
-    kw = dict(methods=["apf"], time_limit=1.0)
-    pool = bench_random(2, out=tmp_path / "pool", backend=Backend("local", 2), **kw)
-    on_ray = bench_random(2, out=tmp_path / "ray", backend=Backend("ray", 2), **kw)
-    a = _outcomes(RunLog(tmp_path / "pool" / "runs.jsonl").records)
-    b = _outcomes(RunLog(tmp_path / "ray" / "runs.jsonl").records)
-    assert len(a) == 2 and a == b
-    assert "--backend ray --jobs 2" in on_ray["command"] and "--jobs 2" in pool["command"]
-    assert not ray.is_initialized()  # the suite's local Ray was shut down
-
-
 def _task_workers() -> list[int]:
     out = subprocess.run(["pgrep", "-f", "^ray::_ray_task"], capture_output=True, text=True,
                          check=False)  # fmt: skip
@@ -46,12 +35,14 @@ def _task_workers() -> list[int]:
 
 
 @pytest.mark.slow
-def test_a_killed_ray_worker_loses_no_run(tmp_path):
+def test_a_killed_ray_worker_loses_no_run_and_ray_gives_the_process_pools_records(tmp_path):
     """SIGKILL to a Ray worker while it runs a job: Ray resubmits the task, the suite completes
-    and every run is recorded exactly once."""
+    and every run is recorded exactly once, with the records the local process pool gives for
+    the same runs (one test, so the suite starts Ray once)."""
+    ray_out = tmp_path / "ray"
     cmd = [sys.executable, "-m", "icf_jax.cli", "bench", "random", "--n", "3", "--methods",
            "apf", "--time-limit", "1", "--backend", "ray", "--jobs", "2", "--out",
-           str(tmp_path)]  # fmt: skip
+           str(ray_out)]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         end = time.time() + 300
@@ -66,5 +57,12 @@ def test_a_killed_ray_worker_loses_no_run(tmp_path):
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 0, out[-2000:]
-    keys = [(r["method"], r["problem"], r["seed"]) for r in RunLog(tmp_path / "runs.jsonl").records]
+    assert "--backend ray --jobs 2" in json.loads((ray_out / "random.json").read_text())["command"]
+    records = RunLog(ray_out / "runs.jsonl").records
+    keys = [(r["method"], r["problem"], r["seed"]) for r in records]
     assert sorted(keys) == [("apf", f"random{i}", 0) for i in range(3)]
+    pool = bench_random(
+        3, methods=["apf"], time_limit=1.0, out=tmp_path / "pool", backend=Backend("local", 2)
+    )
+    assert "--jobs 2" in pool["command"] and not ray.is_initialized()
+    assert _outcomes(RunLog(tmp_path / "pool" / "runs.jsonl").records) == _outcomes(records)

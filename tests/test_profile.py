@@ -14,7 +14,7 @@ from icf_jax.agents.rollout import initial_state
 from icf_jax.bench.runs import profile_label, split_label
 from icf_jax.control import control_command, make_params
 from icf_jax.planners.icf import ICFPlanner
-from icf_jax.planners.profile import PROFILES, Profile, profile
+from icf_jax.planners.profile import ABLATIONS, PROFILES, Profile, profile
 from icf_jax.world.cloud import cloud_at
 from icf_jax.world.scene import build_world
 
@@ -132,16 +132,19 @@ def test_profiles_set_the_pool_rules(static1):
         assert (cfg.continued, cfg.fallback_progress, cfg.capacity) == (continued, not continued, 5)
 
 
-def test_ablation_profiles_each_take_one_field_from_the_paper():
+def test_ablation_profiles_each_take_one_group_from_the_paper():
+    """Every field in which the default and the paper differ belongs to exactly one ablation
+    group; each variant is the default with exactly its group's fields as the paper's."""
     default, paper = PROFILES["default"], PROFILES["paper"]
     fields = [f.name for f in dataclasses.fields(Profile) if f.name != "name"]
     differing = [f for f in fields if getattr(default, f) != getattr(paper, f)]
-    variants = {k: v for k, v in PROFILES.items() if k.startswith("no-")}
-    assert sorted(variants) == sorted(f"no-{f}" for f in differing)
-    for name, variant in variants.items():
+    grouped = [f for group in ABLATIONS.values() for f in group]
+    assert sorted(grouped) == sorted(differing)
+    for name, group in ABLATIONS.items():
+        variant = PROFILES[name]
         changed = [f for f in fields if getattr(variant, f) != getattr(default, f)]
-        assert changed == [name.removeprefix("no-")]
-        assert getattr(variant, changed[0]) == getattr(paper, changed[0])
+        assert changed == [f for f in fields if f in group], name
+        assert all(getattr(variant, f) == getattr(paper, f) for f in group)
 
 
 def test_suites_take_profile_labels():

@@ -90,17 +90,38 @@ PROFILES: dict[str, Profile] = {
 }
 
 
+# The ablation's variants: each group of fields, as the paper has them, in the default profile
+# (one idea of this library per group, switched off at once).
+ABLATIONS: dict[str, tuple[str, ...]] = {
+    "no-planner-timing": (
+        "plan_budget",
+        "replan",
+        "first_plan_wait",
+        "first_budget",
+        "plan_arrival",
+    ),
+    "no-posture-pull": ("posture_pull", "derived"),
+    "no-heuristic-agents": ("heuristic_agents",),
+    "no-encounter-agents": ("encounter_agents",),
+    "no-followers": ("followers",),
+    "no-restarted-predictions": ("restarted_predictions",),
+    "no-fallback-progress": ("fallback_progress",),
+    "no-vlc-rotation": ("vlc_scales_rotation",),
+}
+
+
+# what an ablation compares: the default, each variant, the paper
+ABLATION_VARIANTS = ("default", *ABLATIONS, "paper")
+
+
 def _ablations() -> dict[str, Profile]:
-    """``no-FIELD``: the default profile with that one field as the paper has it, for every
-    field in which the two differ (the ablation's variants; ``icf-prm@no-followers``)."""
+    """``no-GROUP``: the default profile with that group's fields as the paper has them
+    (``icf-prm@no-followers``); the groups cover every field in which the two differ."""
     default, paper = PROFILES["default"], PROFILES["paper"]
-    out = {}
-    for f in dataclasses.fields(Profile):
-        value = getattr(paper, f.name)
-        if f.name != "name" and getattr(default, f.name) != value:
-            name = f"no-{f.name}"
-            out[name] = dataclasses.replace(default, name=name, **{f.name: value})
-    return out
+    return {
+        name: dataclasses.replace(default, name=name, **{f: getattr(paper, f) for f in fields})
+        for name, fields in ABLATIONS.items()
+    }
 
 
 PROFILES.update(_ablations())
