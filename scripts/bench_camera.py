@@ -20,7 +20,7 @@ from pathlib import Path
 
 from icf_jax.bench.report import update_section
 
-SCENES = ("static1", "static2", "dynamic2", "complex")
+SCENES = ("static1", "static2", "dynamic2", "complex-compact")
 
 
 def one(scene: str, method: str, seed: int, sensor: str, out: Path) -> dict:

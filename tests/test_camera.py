@@ -55,7 +55,7 @@ def test_range_noise_has_the_camera_std():
 
 
 def test_estimated_normals_match_mujoco_and_face_the_cameras():
-    sc = ij.load_scenario("complex")
+    sc = ij.load_scenario("complex-compact")
     cams = cameras_from_names(["front", "left"])
     sensor = DepthSensor(sc.obstacles, cams, max_obstacles=len(sc.obstacles))
     cloud = sensor.cloud(0.0)

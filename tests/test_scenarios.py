@@ -49,6 +49,21 @@ def test_static2_window_blocks_the_home_approach():
     assert min(judge.clearance(q).distance for q in path) < 0
 
 
+def test_complex_needs_a_way_over_the_wall_between_wall_and_slab():
+    """The paper-scale complex scene: the straight end-effector line and the joint interpolation
+    both go through the wall; over the wall the gap to the slab is 0.36 m."""
+    sc = load_scenario("complex")
+    judge = Judge(sc.robot, sc.obstacles)
+    path = [sc.q_start + s * (sc.q_goal - sc.q_start) for s in np.linspace(0, 1, 41)]
+    assert min(judge.clearance(q).distance for q in path) < 0
+    wall, slab = sc.obstacles[:2]
+    start, _ = end_effector_pose(sc.robot, sc.q_start)
+    assert np.sign(start[1]) != np.sign(sc.goal_pos[1]) and abs(start[1]) > wall.size[1]
+    assert start[2] < wall.pos[2] + wall.size[2] and sc.goal_pos[2] < wall.pos[2] + wall.size[2]
+    gap = (slab.pos[2] - slab.size[2]) - (wall.pos[2] + wall.size[2])
+    assert abs(gap - 0.36) < 1e-9
+
+
 def test_unknown_scenario_is_named():
     with pytest.raises(ValueError, match="unknown scenario 'static9'.*static1"):
         load_scenario("static9")

@@ -187,7 +187,37 @@ def dynamic2() -> Scenario:
 def complex_scene() -> Scenario:
     return make_scenario(
         "complex",
-        "Simultaneous end-effector and body avoidance among static and moving obstacles: a "
+        "Over a wall, under a ceiling, past a falling ball (at the paper's scale: ICF's end "
+        "effector travels about 2 m): the end effector moves from one side of the robot to the "
+        "other (0.35 m in front, 0.6 m to either side, 0.2 m high, tool down) across a wall "
+        "0.6 m high and 0.5 m long in the plane y = 0, under a slab 0.96 m high, while a ball "
+        "(radius 0.07 m) falls at 0.1 m/s on the goal side. The way over the wall leaves "
+        "0.36 m between wall and slab for the hand, so the end effector and the elbow must "
+        "avoid at once. Measured (lockstep, seed 0): APF is held 7 cm from the goal by the "
+        "repulsion of wall and slab until the 60 s limit; CF's current circles the wall (4.8 m "
+        "of path, 0.39 m from the goal at 60 s); CFP's heuristic agents stall 0.67 m from the "
+        "goal; ICF-PRM reaches it in both profiles (docs/scenarios.md).",
+        [1.059, 0.5741, -0.0198, -1.5814, 0.0129, 2.1554, 1.8207],
+        [-1.0514, 0.5741, 0.0105, -1.5814, -0.0068, 2.1555, -0.2534],
+        (
+            Obstacle("box", (0.25, 0.02, 0.3), (0.5, 0.0, 0.3), name="wall"),
+            Obstacle("box", (0.25, 0.2, 0.02), (0.5, 0.0, 0.98), name="slab"),
+            Obstacle(
+                "sphere",
+                (0.07,),
+                (0.45, -0.35, 0.9),
+                motion=Motion.constant((0, 0, -0.1)),
+                name="falling_ball",
+            ),
+        ),
+    )
+
+
+def complex_compact() -> Scenario:
+    return make_scenario(
+        "complex-compact",
+        "The first complex scene (kept for regression; the reactive baselines solve it): "
+        "simultaneous end-effector and body avoidance among static and moving obstacles: a "
         "pillar stands between start and goal next to the arm, a table below the path, a ball "
         "falls slowly (0.15 m/s) into the space the elbow and forearm sweep, and a box swings "
         "(0.3 m amplitude, 0.15 Hz) across the goal region.",
@@ -220,6 +250,7 @@ SCENARIOS: dict[str, Callable[[], Scenario]] = {
     "dynamic1": dynamic1,
     "dynamic2": dynamic2,
     "complex": complex_scene,
+    "complex-compact": complex_compact,
 }
 
 
