@@ -91,6 +91,7 @@ def test_paper_profile_icf_moves_before_its_first_plan_and_makes_plan_agents_onl
         np.testing.assert_allclose(decision.params.field, planner.default_field)
         assert float(decision.params.vlc_rot_scaled) == 1.0
         assert planner.pending is not None and planner.pending.solved  # back, not landed
+        response = planner.pending
         lands = planner.pending.planning_time
         t = 0.0
         while planner.latest is None:
@@ -112,6 +113,11 @@ def test_paper_profile_icf_moves_before_its_first_plan_and_makes_plan_agents_onl
             if agent is not None:
                 assert agent.prediction is not None
                 assert agent.prediction.steps == planner.config.horizon
+        # a second plan's agents join; the first plan's keep their predictions
+        kept = {id(a): a.prediction for a in planner.pool.slots if a is not None}
+        planner._receive(response)
+        still = [a for a in planner.pool.slots if a is not None and id(a) in kept]
+        assert still and all(a.prediction is kept[id(a)] for a in still)
     finally:
         planner.close()
 

@@ -238,9 +238,10 @@ class ICFPlanner:
         )
         base = self.base.replace(q_posture=end, k_posture=p_best.k_posture)
         # agents already in the pool (heuristic ones, older plans') get the new posture too:
-        # without it a heuristic agent chosen near the goal stalled on the wrong IK branch
+        # without it a heuristic agent chosen near the goal stalled on the wrong IK branch (a
+        # changed agent predicts anew: where predictions continue, they restart at each plan)
         for i, agent in enumerate(self.pool.slots):
-            if agent is not None:
+            if agent is not None and self.profile.posture_pull:
                 gain = jnp.maximum(agent.params.k_posture, self.posture_gain)
                 self.pool.replace(
                     i,
