@@ -194,9 +194,9 @@ def complex_scene() -> Scenario:
         "(radius 0.07 m) falls at 0.1 m/s on the goal side. The way over the wall leaves "
         "0.36 m between wall and slab for the hand, so the end effector and the elbow must "
         "avoid at once. Measured (lockstep, seed 0): APF is held 7 cm from the goal by the "
-        "repulsion of wall and slab until the 60 s limit; CF's current circles the wall (4.8 m "
-        "of path, 0.39 m from the goal at 60 s); CFP's heuristic agents stall 0.67 m from the "
-        "goal; ICF-PRM reaches it in both profiles (docs/scenarios.md).",
+        "repulsion of wall and slab until the 60 s limit; CF's current circles the wall (0.89 m "
+        "from the goal at 60 s); CFP's agents circle 0.87 m from the goal until they stall; "
+        "ICF-PRM reaches it in both profiles (docs/scenarios.md).",
         [1.059, 0.5741, -0.0198, -1.5814, 0.0129, 2.1554, 1.8207],
         [-1.0514, 0.5741, 0.0105, -1.5814, -0.0068, 2.1555, -0.2534],
         (
