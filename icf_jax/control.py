@@ -51,8 +51,8 @@ from .world.skin import SkinList
 
 CONTROL_LAWS = ("cf", "cf-fixed", "apf")
 # The agent planners (CFP, ICF) start from a 0.1 rad joint-limit margin: with 0.15 the spring on
-# joint 5 held the hand 0.055 rad off the goal orientation in static2 (ICF, measured); the
-# reactive methods keep 0.15 (APF stalled 1.05 cm from static1's goal with 0.1, measured).
+# joint 5 held the hand 0.055 rad off the goal orientation in static2-compact (ICF, measured); the
+# reactive methods keep 0.15 (APF stalled 1.05 cm from static1-compact's goal with 0.1, measured).
 AGENT_JLA_MARGIN = 0.1
 
 

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from icf_jax.bench.report import update_section
 
-SCENES = ("static1", "static2", "dynamic2", "complex-compact")
+SCENES = ("static1-compact", "static2-compact", "dynamic2-compact", "complex-compact")
 
 
 def one(scene: str, method: str, seed: int, sensor: str, out: Path) -> dict:

@@ -25,7 +25,7 @@ from icf_jax.world.cloud import cloud_at
 from icf_jax.world.scene import build_world
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
-SCENES = ("static1", "static2", "complex-compact")
+SCENES = ("static1-compact", "static2-compact", "complex-compact")
 
 
 def checks_per_second(sc, n: int = 20000) -> tuple[float, float]:

@@ -30,7 +30,7 @@ DOCS = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--scenario", default="static1")
+    parser.add_argument("--scenario", default="static1-compact")
     parser.add_argument("--agents", type=int, default=12)
     parser.add_argument("--cycles", type=int, default=40)
     parser.add_argument("--no-write", action="store_true")

@@ -53,7 +53,7 @@ from icf_jax.world.scene import build_world  # noqa: E402
 
 CLOSED_LOOP = sorted(METHODS)
 OPEN_LOOP = sorted(GLOBAL_METHODS)
-VIEWER_SCENES = ("static1", "dynamic2", "complex-compact")
+VIEWER_SCENES = ("static1-compact", "dynamic2-compact", "complex-compact")
 VIEWER_METHODS = ("cfp", "cf", "icf-rrtconnect")
 
 

@@ -35,7 +35,7 @@ def rss_mib() -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--minutes", type=float, default=10.0)
-    parser.add_argument("--scenario", default="dynamic2")
+    parser.add_argument("--scenario", default="dynamic2-compact")
     parser.add_argument("--method", default="cfp")
     args = parser.parse_args()
     configure_low_latency()

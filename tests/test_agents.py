@@ -37,7 +37,7 @@ def _agents(world, q_start, n, seed):
 
 @pytest.mark.slow
 def test_batch_equals_single_rollouts_and_does_not_recompile():
-    sc = ij.load_scenario("dynamic2")
+    sc = ij.load_scenario("dynamic2-compact")
     world = snapshot_world(build_world(sc), jnp.float32(0.5))
     params, states = _agents(world, sc.q_start, 4, seed=0)
     traces = []
@@ -64,7 +64,7 @@ def test_batch_equals_single_rollouts_and_does_not_recompile():
 
 
 def test_snapshot_moves_obstacles_on_at_their_current_velocity():
-    sc = ij.load_scenario("dynamic2")
+    sc = ij.load_scenario("dynamic2-compact")
     world = build_world(sc)
     snap = snapshot_world(world, jnp.float32(1.0))
     pos_then, vel_then = ij.obstacle_states(world.obstacles, 1.0)
@@ -75,7 +75,7 @@ def test_snapshot_moves_obstacles_on_at_their_current_velocity():
 
 @pytest.mark.slow
 def test_cost_terms_match_numpy():
-    sc = ij.load_scenario("static1")
+    sc = ij.load_scenario("static1-compact")
     world = build_world(sc)
     params, states = _agents(world, sc.q_start, 2, seed=2)
     _, traces = predict_batch(params, states, world, STEPS)

@@ -50,7 +50,7 @@ def files(tmp_path_factory):
              ee_pos=np.zeros((2, 3)))  # fmt: skip
     (root / "cut_npz").mkdir()
     (root / "cut_npz" / "result.json").write_text(
-        '{"scenario": "static1", "method": "cf", "reason": "success"}\n'
+        '{"scenario": "static1-compact", "method": "cf", "reason": "success"}\n'
     )
     np.savez(root / "cut_npz" / "full.npz", t=np.zeros(50), q=np.zeros((50, 7)),
              ee_pos=np.zeros((50, 3)))  # fmt: skip
@@ -78,28 +78,28 @@ def files(tmp_path_factory):
 
 CLI_CASES = [
     # (argv, text the one-line message must contain)
-    (["run", "static1", "--set", "dt=1e30"], "parameter dt = '1e30' is outside (0, 0.1]"),
-    (["run", "static1", "--set", "k_cf=-1"], "parameter k_cf = '-1' is outside [0, 100]"),
-    (["run", "static1", "--set", "v_min=0.5"], "v_min = 0.5 exceeds v_max = 0.3"),
-    (["run", "static1", "--set", "d_range=inf"], "parameter d_range = 'inf' is outside"),
-    (["run", "static1", "--set", "nosuch=1"], "unknown parameter 'nosuch'"),
-    (["run", "static1", "--set", "v_max=abc"], "--set v_max: 'abc' is not a number"),
-    (["run", "static1", "--set", "v_max"], "--set expects NAME=VALUE, got 'v_max'"),
-    (["run", "static1", "--seed", "-1"], "expected an integer >= 0, got '-1'"),
-    (["run", "static1", "--seed", "1.5"], "expected an integer >= 0, got '1.5'"),
-    (["run", "static1", "--budget", "-1"], "expected seconds in (0, 3600], got '-1'"),
-    (["run", "static1", "--budget", "nan"], "expected seconds in (0, 3600], got 'nan'"),
-    (["run", "static1", "--refine", "-2"], "expected an integer in 0..1000, got '-2'"),
-    (["run", "static1", "--mode", "fast"], "unknown --mode 'fast'"),
-    (["run", "static1", "--goal", "nan", "0", "0"], "--goal [nan, 0.0, 0.0] must be finite"),
-    (["run", "static1", "--goal", "1", "2"], "--goal: expected 3 arguments"),
-    (["run", "static1", "--method", "nope"], "unknown method 'nope'"),
+    (["run", "static1-compact", "--set", "dt=1e30"], "parameter dt = '1e30' is outside (0, 0.1]"),
+    (["run", "static1-compact", "--set", "k_cf=-1"], "parameter k_cf = '-1' is outside [0, 100]"),
+    (["run", "static1-compact", "--set", "v_min=0.5"], "v_min = 0.5 exceeds v_max = 0.3"),
+    (["run", "static1-compact", "--set", "d_range=inf"], "parameter d_range = 'inf' is outside"),
+    (["run", "static1-compact", "--set", "nosuch=1"], "unknown parameter 'nosuch'"),
+    (["run", "static1-compact", "--set", "v_max=abc"], "--set v_max: 'abc' is not a number"),
+    (["run", "static1-compact", "--set", "v_max"], "--set expects NAME=VALUE, got 'v_max'"),
+    (["run", "static1-compact", "--seed", "-1"], "expected an integer >= 0, got '-1'"),
+    (["run", "static1-compact", "--seed", "1.5"], "expected an integer >= 0, got '1.5'"),
+    (["run", "static1-compact", "--budget", "-1"], "expected seconds in (0, 3600], got '-1'"),
+    (["run", "static1-compact", "--budget", "nan"], "expected seconds in (0, 3600], got 'nan'"),
+    (["run", "static1-compact", "--refine", "-2"], "expected an integer in 0..1000, got '-2'"),
+    (["run", "static1-compact", "--mode", "fast"], "unknown --mode 'fast'"),
+    (["run", "static1-compact", "--goal", "nan", "0", "0"], "--goal [nan, 0.0, 0.0] must be finite"),
+    (["run", "static1-compact", "--goal", "1", "2"], "--goal: expected 3 arguments"),
+    (["run", "static1-compact", "--method", "nope"], "unknown method 'nope'"),
     (["run", "nosuch"], "unknown scenario 'nosuch'"),
-    (["run", "static1", "--out", "/proc/icf-nope"], "--out '/proc/icf-nope': cannot write there"),
-    (["run", "static1", "--out", "{root}/a_file"], "a_file': cannot write there"),
-    (["run", "static1", "--sensor", "camera", "--cameras", "nope"], "unknown cameras ['nope']"),
-    (["run", "static1", "--sensor", "lidar"], "invalid choice: 'lidar'"),
-    (["run", "static1", "--method", "rrtconnect", "--set", "v_max=0.2"], "--set does not apply"),
+    (["run", "static1-compact", "--out", "/proc/icf-nope"], "--out '/proc/icf-nope': cannot write there"),
+    (["run", "static1-compact", "--out", "{root}/a_file"], "a_file': cannot write there"),
+    (["run", "static1-compact", "--sensor", "camera", "--cameras", "nope"], "unknown cameras ['nope']"),
+    (["run", "static1-compact", "--sensor", "lidar"], "invalid choice: 'lidar'"),
+    (["run", "static1-compact", "--method", "rrtconnect", "--set", "v_max=0.2"], "--set does not apply"),
     (["run", "{root}/outside.yaml"], "outside.yaml: start configuration puts joint1 at 3.5000"),
     (["run", "{root}/colliding.yaml"], "colliding.yaml: start configuration collides:"),
     (
@@ -118,8 +118,8 @@ CLI_CASES = [
     (["bench", "mbm", "{root}/nothing", "--out", "{root}/b2"], "not a folder of MotionBench"),
     (["bench", "mbm", "{root}/mbm/problems", "--first", "0"], "expected an integer >= 1, got '0'"),
     (["bench", "mbm", "{root}/mbm/problems", "--sample", "-3"], "expected an integer >= 1"),
-    (["viz", "static1", "--port", "99999"], "expected an integer in 1..65535, got '99999'"),
-    (["viz", "static1", "--record", "/proc/icf-nope/x.viser"], "--record '/proc/icf-nope'"),
+    (["viz", "static1-compact", "--port", "99999"], "expected an integer in 1..65535, got '99999'"),
+    (["viz", "static1-compact", "--record", "/proc/icf-nope/x.viser"], "--record '/proc/icf-nope'"),
     (["replay", "{root}/empty_json"], "result.json: not an `icf run` result (missing"),
     (["replay", "{root}/cut_npz"], "trajectory.npz: damaged or not a trajectory"),
     (["replay", "{root}/nothing"], "result.json not found: not an `icf run --out` folder"),
@@ -148,7 +148,7 @@ def test_mbm_suite_leaves_out_invalid_problems(capsys, files, tmp_path):
 # -- the Python API -------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def ctrl():
-    sc = ij.load_scenario("static1")
+    sc = ij.load_scenario("static1-compact")
     world = build_world(sc)
     cloud = cloud_at(world.template, world.obstacles, 0.0)
     c = Controller(world.model, make_params(world.model, 1, "cf"), sc.goal_pos, sc.goal_rot)

@@ -109,7 +109,7 @@ def test_cfp_runs_on_what_the_cameras_see():
     from icf_jax.sim import simulate as sim
     from icf_jax.world.scene import build_world
 
-    sc = ij.load_scenario("static1")
+    sc = ij.load_scenario("static1-compact")
     world = build_world(sc)
     planner = make_planner("cfp", world, sc)
     sensor = DepthSensor(sc.obstacles, cameras_from_names(["front", "left"]), max_obstacles=1)

@@ -36,7 +36,7 @@ SMALL = PoolConfig(capacity=8, horizon=16, agent_dt=0.05, period=0.1)
 
 @pytest.fixture(scope="module")
 def static1():
-    sc = ij.load_scenario("static1")
+    sc = ij.load_scenario("static1-compact")
     return sc, build_world(sc)
 
 

@@ -23,7 +23,7 @@ DQ_MAX = np.asarray(MODEL.dq_max, float)
 
 @pytest.fixture(scope="module")
 def setup():
-    sc = ij.load_scenario("static1")
+    sc = ij.load_scenario("static1-compact")
     world = build_world(sc)
     cloud = cloud_at(world.template, world.obstacles, 0.0)
     ctrls = {

@@ -91,7 +91,7 @@ def test_degenerate_cases():
 
 @pytest.mark.slow
 def test_extraction_of_a_real_plan_matches_numpy():
-    sc = ij.load_scenario("static1")
+    sc = ij.load_scenario("static1-compact")
     res = plan(PlanRequest(sc.robot, sc.obstacles, tuple(sc.q_start), tuple(sc.q_goal), "prm"))
     assert res.solved and res.path is not None and res.path.shape == (32, 7)
     assert_close(res.path[0], sc.q_start, 1e-9)
@@ -117,7 +117,7 @@ def test_extraction_of_a_real_plan_matches_numpy():
 
 
 def test_validity_matches_jax_signed_distance_and_the_judge():
-    sc = ij.load_scenario("static2")
+    sc = ij.load_scenario("static2-compact")
     checker = SphereValidity(sc.robot, sc.obstacles)
     rng = np.random.default_rng(0)
     pts = rng.uniform(-0.2, 1.0, (200, 3))
@@ -139,7 +139,7 @@ def test_resample_gives_equal_arc_length():
 
 
 def test_bad_plan_requests_are_rejected():
-    sc = ij.load_scenario("static1")
+    sc = ij.load_scenario("static1-compact")
     with pytest.raises(ValueError, match="unknown global planner 'astar'"):
         PlanRequest(sc.robot, sc.obstacles, tuple(sc.q_start), tuple(sc.q_goal), "astar")
     with pytest.raises(ValueError, match="time_budget=0"):
@@ -149,7 +149,7 @@ def test_bad_plan_requests_are_rejected():
 
 
 def test_worker_survives_a_kill_and_abandons_late_plans():
-    sc = ij.load_scenario("static1")
+    sc = ij.load_scenario("static1-compact")
 
     def request(planner, budget, rid):
         return PlanRequest(
@@ -187,7 +187,7 @@ def test_worker_survives_a_kill_and_abandons_late_plans():
 
 
 def test_collision_pipeline_validity_agrees_with_the_clearance():
-    sc = ij.load_scenario("static2")
+    sc = ij.load_scenario("static2-compact")
     margin = 0.01
     checker = SphereValidity(sc.robot, sc.obstacles, margin)
     model = sc.robot.model()
@@ -202,7 +202,7 @@ def test_collision_pipeline_validity_agrees_with_the_clearance():
 
 
 def test_joint_limit_round_off_is_clipped_and_excursions_reported():
-    sc = ij.load_scenario("static1")
+    sc = ij.load_scenario("static1-compact")
     mj = sc.robot.mjmodel()
     hi = mj.jnt_range[:7, 1]
     goal = np.asarray(sc.q_goal, dtype=float).copy()

@@ -22,7 +22,7 @@ from icf_jax.world.scene import build_world
 
 @pytest.fixture(scope="module")
 def static1():
-    sc = ij.load_scenario("static1")
+    sc = ij.load_scenario("static1-compact")
     return sc, build_world(sc)
 
 
@@ -97,7 +97,7 @@ def test_global_planners_alone(static1):
     # the open-loop execution respects the end-effector speed limit of the controllers
     speed = np.linalg.norm(np.diff(res.ee_pos, axis=0), axis=1) / 0.01
     assert speed.max() <= 0.3 * 1.05
-    moving = ij.load_scenario("dynamic1")
+    moving = ij.load_scenario("dynamic1-compact")
     with pytest.raises(ValueError, match="static scenes"):
         simulate_global(moving, "prm")
 
@@ -126,7 +126,7 @@ def test_icf_run_with_a_global_planner_alone(tmp_path):
 
     out = tmp_path / "rrtc"
     result = run_icf(
-        "run", "static1", "--method", "rrtconnect", "--budget", "2", "--out", str(out), "--quiet"
+        "run", "static1-compact", "--method", "rrtconnect", "--budget", "2", "--out", str(out), "--quiet"
     )
     assert result.returncode == 0, result.stderr
     assert "global plan" in result.stdout and "(*)" in result.stdout

@@ -170,7 +170,7 @@ def test_build_world_culls_only_static_scenes():
     sc = _shelf_scenario()
     assert build_world(sc, spacing=0.02).index is not None  # > CULL_MIN_POINTS: by default
     assert build_world(sc, spacing=0.05).index is None
-    moving = ij.load_scenario("dynamic1")
+    moving = ij.load_scenario("dynamic1-compact")
     assert build_world(moving).index is None
     with pytest.raises(ValueError, match="range culling needs a static scene"):
         build_world(moving, cull=True)

@@ -21,7 +21,7 @@ from icf_jax.world.scene import build_world
 
 @pytest.fixture(scope="module")
 def static1():
-    sc = ij.load_scenario("static1")
+    sc = ij.load_scenario("static1-compact")
     return sc, build_world(sc)
 
 

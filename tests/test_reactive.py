@@ -114,7 +114,7 @@ def test_limit_command_respects_velocity_and_position_limits():
 
 @pytest.mark.slow
 def test_singular_pose_and_degenerate_cloud_give_finite_command_and_gradient():
-    sc = ij.load_scenario("static1")
+    sc = ij.load_scenario("static1-compact")
     world = build_world(sc)
     cloud = cloud_at(world.template, world.obstacles, 0.0)
     for method in ("cf", "cf-fixed", "apf"):
@@ -142,19 +142,19 @@ def test_singular_pose_and_degenerate_cloud_give_finite_command_and_gradient():
 @pytest.mark.slow
 @pytest.mark.parametrize("method", ["cf"])
 def test_reactive_methods_solve_static1(method):
-    result = simulate(ij.load_scenario("static1"), method)
+    result = simulate(ij.load_scenario("static1-compact"), method)
     assert result.success, result.summary()
     assert result.min_clearance > 0.0  # judged by MuJoCo at every step
     assert result.final_position_error < 0.01 and result.final_rotation_error < 0.05
     assert np.all(result.clearance > 0)
     # the end effector went around the ball: its straight line would have passed within 0.06 m
-    ball = np.asarray(ij.load_scenario("static1").obstacles[0].pos)
+    ball = np.asarray(ij.load_scenario("static1-compact").obstacles[0].pos)
     assert np.min(np.linalg.norm(result.ee_pos - ball, axis=1)) > 0.12
 
 
 @pytest.mark.slow
 def test_static2_defeats_a_reactive_method_and_says_how():
-    result = simulate(ij.load_scenario("static2"), "apf")
+    result = simulate(ij.load_scenario("static2-compact"), "apf")
     assert not result.success
     assert result.reason in ("stalled", "collision")  # local minimum or collision (the paper)
     assert result.final_position_error > 0.01
@@ -168,7 +168,7 @@ def test_static2_defeats_a_reactive_method_and_says_how():
 
 
 def test_controller_rejects_bad_input_and_never_returns_nan():
-    sc = ij.load_scenario("static1")
+    sc = ij.load_scenario("static1-compact")
     world = build_world(sc)
     params = make_params(world.model, 1, "cf")
     ctrl = Controller(world.model, params, sc.goal_pos, sc.goal_rot)
@@ -191,7 +191,7 @@ def test_controller_rejects_bad_input_and_never_returns_nan():
 @pytest.mark.slow
 def test_icf_run_writes_result_and_reports(tmp_path):
     out = tmp_path / "run"
-    result = run_icf("run", "static1", "--method", "cf", "--out", str(out), "--quiet")
+    result = run_icf("run", "static1-compact", "--method", "cf", "--out", str(out), "--quiet")
     assert result.returncode == 0, result.stderr
     data = json.loads((out / "result.json").read_text())
     assert data["success"] is True and data["method"] == "cf"
@@ -204,12 +204,12 @@ def test_icf_run_writes_result_and_reports(tmp_path):
     ("args", "message"),
     [
         (("run", "static9"), "unknown scenario 'static9'"),
-        (("run", "static1", "--method", "rrt"), "unknown method 'rrt'"),
-        (("run", "static1", "--mode", "fast"), "unknown --mode 'fast'"),
-        (("run", "dynamic1", "--method", "prm"), "global planners alone run open loop"),
-        (("run", "static1", "--goal", "2", "0", "0.5"), "outside the workspace"),
-        (("run", "static1", "--set", "k_cf=abc"), "is not a number"),
-        (("run", "static1", "--set", "dt=-1"), "parameter dt = '-1' is outside (0, 0.1]"),
+        (("run", "static1-compact", "--method", "rrt"), "unknown method 'rrt'"),
+        (("run", "static1-compact", "--mode", "fast"), "unknown --mode 'fast'"),
+        (("run", "dynamic1-compact", "--method", "prm"), "global planners alone run open loop"),
+        (("run", "static1-compact", "--goal", "2", "0", "0.5"), "outside the workspace"),
+        (("run", "static1-compact", "--set", "k_cf=abc"), "is not a number"),
+        (("run", "static1-compact", "--set", "dt=-1"), "parameter dt = '-1' is outside (0, 0.1]"),
     ],
 )
 @pytest.mark.slow

@@ -22,7 +22,7 @@ from icf_jax.world.scene import World
 @pytest.fixture(scope="module")
 def small():
     """static1 in float64 with a coarse cloud, an agent with random unit field vectors."""
-    sc = load_scenario("static1")
+    sc = load_scenario("static1-compact")
     model = sc.robot.model(jnp.float64)
     world = World(
         model=model,
@@ -87,7 +87,7 @@ def test_refiner_adds_an_agent_that_the_pool_finds_cheaper():
     from icf_jax.planners.planner import Refiner
     from icf_jax.world.scene import build_world
 
-    sc = load_scenario("static1")
+    sc = load_scenario("static1-compact")
     world = build_world(sc, spacing=0.1)
     pool = AgentPool(world, PoolConfig(capacity=4, horizon=8))
     rng = np.random.default_rng(2)

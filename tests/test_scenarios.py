@@ -32,21 +32,58 @@ def test_named_scenario_start_and_goal_are_collision_free(name):
     assert sc.is_dynamic == name.startswith(("dynamic", "complex"))
 
 
-def test_static1_straight_line_is_blocked():
-    sc = load_scenario("static1")
+def _straight_line(sc, n=101):
     start, _ = end_effector_pose(sc.robot, sc.q_start)
+    return start, [start + s * (sc.goal_pos - start) for s in np.linspace(0, 1, n)]
+
+
+@pytest.mark.parametrize("name", ["static1", "static1-compact"])
+def test_static1_straight_line_is_blocked(name):
+    sc = load_scenario(name)
+    _, line = _straight_line(sc)
     ball = sc.obstacles[0]
-    line = [start + s * (sc.goal_pos - start) for s in np.linspace(0, 1, 101)]
     assert min(np.linalg.norm(p - np.asarray(ball.pos)) for p in line) < ball.size[0]
 
 
-def test_static2_window_blocks_the_home_approach():
+@pytest.mark.parametrize("name", ["static2", "static2-compact"])
+def test_static2_window_blocks_the_joint_interpolation(name):
     """The window scene is hard: moving the goal configuration's joints linearly from the
     start collides (the elbow must move out of the way)."""
-    sc = load_scenario("static2")
+    sc = load_scenario(name)
     judge = Judge(sc.robot, sc.obstacles)
     path = [sc.q_start + s * (sc.q_goal - sc.q_start) for s in np.linspace(0, 1, 41)]
     assert min(judge.clearance(q).distance for q in path) < 0
+
+
+def test_paper_scale_scenes_have_the_papers_scale():
+    """The redesigned scenes' straight end-effector lines are 0.95-1.2 m (the paper's paths
+    1.3-2.2 m are detours around what blocks them); the compact ones' are shorter."""
+    for name in ("static1", "static2", "dynamic1", "dynamic2", "complex"):
+        start, _ = _straight_line(load_scenario(name), 2)
+        assert 0.95 < np.linalg.norm(load_scenario(name).goal_pos - start) < 1.25, name
+    start, _ = _straight_line(load_scenario("static2-compact"), 2)
+    assert np.linalg.norm(load_scenario("static2-compact").goal_pos - start) < 0.4
+
+
+def test_dynamic1_ball_crosses_the_path_when_the_robot_gets_there():
+    """The ball's centre is at the end effector's height 2 s in, at the middle of the path."""
+    sc = load_scenario("dynamic1")
+    start, _ = _straight_line(sc, 2)
+    ball = sc.obstacles[0]
+    at = np.asarray(ball.position_at(2.0))
+    assert abs(at[2] - start[2]) < 2e-3 and abs(at[1] - (start[1] + sc.goal_pos[1]) / 2) < 2e-3
+
+
+def test_dynamic2_box_parks_before_the_goal_then_rises():
+    sc = load_scenario("dynamic2")
+    box = sc.obstacles[1]
+    parked = [np.asarray(box.position_at(t)) for t in (3.0, 7.0, 12.0)]
+    assert all(np.allclose(p, parked[0]) for p in parked)
+    # between the path's middle and the goal, on the goal's side of the line
+    assert sc.goal_pos[1] < parked[0][1] < 0 and np.asarray(box.position_at(18.0))[2] == 0.9
+    judge = Judge(sc.robot, sc.obstacles)
+    # the reference goal configuration is clear while the box is parked and after it rose
+    assert min(judge.clearance(sc.q_goal, t).distance for t in (0.0, 3.0, 12.0, 18.0)) > 0.03
 
 
 def test_complex_needs_a_way_over_the_wall_between_wall_and_slab():

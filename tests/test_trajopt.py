@@ -28,7 +28,7 @@ from icf_jax.world.scenarios import load_scenario
 
 @pytest.fixture(scope="module")
 def static2():
-    sc = load_scenario("static2")
+    sc = load_scenario("static2-compact")
     model = sc.robot.model(jnp.float64)
     obstacles = stack_obstacles(sc.obstacles, dtype=jnp.float64)
     problem = make_problem(model, obstacles, sc.q_start, sc.q_goal, num_waypoints=12)
@@ -89,7 +89,7 @@ def test_cost_gradient_matches_finite_differences(static2):
 @pytest.mark.slow
 @pytest.mark.parametrize("method", ["stomp", "chomp"])
 def test_plan_is_collision_free_by_the_judge(method):
-    sc = load_scenario("static2")
+    sc = load_scenario("static2-compact")
     response, info = plan_trajopt(
         sc.robot, tuple(sc.obstacles), sc.q_start, sc.q_goal, method, time_budget=5.0, seed=3
     )
@@ -107,7 +107,7 @@ def test_plan_is_collision_free_by_the_judge(method):
 
 
 def test_plan_rejects_an_invalid_goal():
-    sc = load_scenario("static1")
+    sc = load_scenario("static1-compact")
     obstacles = tuple(sc.obstacles)
     judge = Judge(sc.robot, obstacles)
     # a goal configuration whose end effector sits in the obstacle: any q with clearance < 0
@@ -121,7 +121,7 @@ def test_plan_rejects_an_invalid_goal():
 
 @pytest.mark.slow
 def test_stomp_executed_open_loop_reaches_the_goal():
-    res = simulate_global(load_scenario("static1"), "stomp", time_budget=2.0, seed=0)
+    res = simulate_global(load_scenario("static1-compact"), "stomp", time_budget=2.0, seed=0)
     assert res.success, res.reason
     assert res.min_clearance > 0
     assert res.planner["plan_status"] == "solved" and res.iteration_ms_median > 0

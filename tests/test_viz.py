@@ -124,7 +124,7 @@ def _screenshot(driver, name: str, tmp_path: Path) -> np.ndarray:
     # static2 with plain CF (the page, the URDF meshes and the GUI; an ICF planner's first
     # cycle cost this test 2.5 of its 2.6 minutes), dynamic2 with CFP's agents
     ("scenario", "method", "urdf"),
-    [("static2", "cf", True), ("dynamic2", "cfp", False)],
+    [("static2-compact", "cf", True), ("dynamic2-compact", "cfp", False)],
 )
 @pytest.mark.slow
 def test_viewer_in_headless_chromium(scenario, method, urdf, tmp_path):
@@ -184,7 +184,7 @@ def test_agent_paths_are_updated_over_the_websocket():
 
     from icf_jax.viz.app import Viewer
 
-    viewer = Viewer("dynamic2", "cfp", port=_free_port(), agents=6, playing=False)
+    viewer = Viewer("dynamic2-compact", "cfp", port=_free_port(), agents=6, playing=False)
     counts = []
     try:
         horizon = viewer.run.planner.config.horizon  # type: ignore[attr-defined]
@@ -245,7 +245,7 @@ def test_urdf_meshes_follow_the_model_frames():
 
     urdf = load_urdf_meshes(SHARED / "data" / "panda_mbm" / "panda.urdf")
     assert len(urdf.scene.geometry) >= 8  # visual meshes loaded (package:// resolved)
-    sc = load_scenario("static1")
+    sc = load_scenario("static1-compact")
     server = viser.ViserServer(port=_free_port(), verbose=False)
     try:
         layers = SceneLayers(server, sc, build_world(sc), urdf)
@@ -277,7 +277,7 @@ def test_replay_shows_the_recorded_state(tmp_path):
     from icf_jax.world.scenarios import load_scenario
     from icf_jax.world.scene import build_world
 
-    sc = load_scenario("dynamic1")
+    sc = load_scenario("dynamic1-compact")
     world = build_world(sc)
     result = simulate(sc, planner=make_planner("apf", world, sc), world=world)
     result.save(tmp_path / "run")
@@ -323,7 +323,7 @@ def test_show_agents_draws_the_batch_and_its_field_vectors():
     field = np.zeros((8, 2, 3))  # end effector + 7 control points, 2 obstacles
     field[0, 0] = (0.0, 0.0, 1.0)
     field[3, 1] = (0.0, 1.0, 0.0)
-    server = show_agents("static1", paths, cost, field=field, port=_free_port())
+    server = show_agents("static1-compact", paths, cost, field=field, port=_free_port())
     try:
         get = server.scene.get_handle_by_name
         agents = np.asarray(get("/agents/paths").points)
@@ -336,7 +336,7 @@ def test_show_agents_draws_the_batch_and_its_field_vectors():
     finally:
         server.stop()
     with pytest.raises(ValueError, match=r"ee_paths must be \(agents, T >= 2, 3\)"):
-        show_agents("static1", paths[:, :1])
+        show_agents("static1-compact", paths[:, :1])
 
 
 @needs_chromium
@@ -387,7 +387,7 @@ def test_viewer_draws_what_the_cameras_see():
     the camera frame's (points on the visible part of static1's ball), not the scene's surface."""
     from icf_jax.viz.app import Viewer
 
-    v = Viewer("static1", "cf", port=0, playing=True, cameras=("front", "left"))
+    v = Viewer("static1-compact", "cf", port=0, playing=True, cameras=("front", "left"))
     try:
         deadline = time.monotonic() + 60
         while v.frames < 5 and time.monotonic() < deadline:
@@ -396,7 +396,7 @@ def test_viewer_draws_what_the_cameras_see():
         assert [tuple(f.position) for f in v.layers.frusta] == [(1.7, 0.0, 0.9), (0.6, 1.4, 1.0)]
         from icf_jax.world.scenarios import load_scenario
 
-        ball = load_scenario("static1").obstacles[0]
+        ball = load_scenario("static1-compact").obstacles[0]
         pts = np.asarray(v.layers.cloud.points)
         d = np.linalg.norm(pts - np.asarray(ball.pos), axis=1) - ball.size[0]
         assert np.max(np.abs(d)) < 0.01  # all on the ball (2 mm range noise)

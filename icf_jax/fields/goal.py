@@ -25,7 +25,7 @@ from the closest obstacle point x_c within the detection range rho at distance d
 and w = 1 when no obstacle point is within rho, or when the goal is closer than the closest
 obstacle point (|x_goal - x| < d_min: the straight way to the goal cannot reach the obstacle).
 The second case is ours: without it w2 stalls the robot a centimetre from a goal that lies in
-the direction of an obstacle 20 cm away (measured in static1: k_vlc = 0.03 at 1.3 cm).
+the direction of an obstacle 20 cm away (measured in static1-compact: k_vlc = 0.03 at 1.3 cm).
 """
 
 from __future__ import annotations

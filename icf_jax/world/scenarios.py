@@ -79,9 +79,12 @@ def make_scenario(
     return Scenario(name, description, robot, q_start, q_goal, pos, rot, obstacles, time_limit)
 
 
-def _wall_with_window(x: float, z: float, half_w: float, half_h: float) -> tuple[Obstacle, ...]:
-    """A 4 cm thick wall in the plane x (1.2 m wide, 1 m high) with a window centred at z."""
+def _wall_with_window(
+    x: float, y: float, z: float, half_w: float, half_h: float
+) -> tuple[Obstacle, ...]:
+    """A 4 cm thick wall in the plane x (1.2 m wide, 1 m high) with a window centred at (y, z)."""
     top, half = 1.0, 0.6
+    y0, y1 = y - half_w, y + half_w
     return (
         Obstacle(
             "box", (0.02, half, (z - half_h) / 2), (x, 0.0, (z - half_h) / 2), name="wall_bottom"
@@ -92,24 +95,111 @@ def _wall_with_window(x: float, z: float, half_w: float, half_h: float) -> tuple
             (x, 0.0, (top + z + half_h) / 2),
             name="wall_top",
         ),
+        Obstacle("box", (0.02, (half - y1) / 2, half_h), (x, (half + y1) / 2, z), name="wall_left"),
         Obstacle(
-            "box",
-            (0.02, (half - half_w) / 2, half_h),
-            (x, (half + half_w) / 2, z),
-            name="wall_left",
-        ),
-        Obstacle(
-            "box",
-            (0.02, (half - half_w) / 2, half_h),
-            (x, -(half + half_w) / 2, z),
-            name="wall_right",
+            "box", (0.02, (half + y0) / 2, half_h), (x, (y0 - half) / 2, z), name="wall_right"
         ),
     )
+
+
+# The paper-scale scenes (2026-12-15): end-effector paths of 1.1-2.6 m, as the paper's 1.3-2.2 m.
+# Their descriptions quote what each method did there (lockstep, seed 0, this project's 2-core
+# VM); docs/results.md has the table over seeds.
 
 
 def static1() -> Scenario:
     return make_scenario(
         "static1",
+        "Plain end-effector detour at the paper's scale: the end effector moves 1.1 m along -y "
+        "(0.4 m in front of the robot, 0.3 m high, tool down) and the straight line passes 11 cm "
+        "from the centre of a ball of radius 0.15 m (7 cm behind, 8 cm above it). Nothing else is "
+        "in the way: every method should pass (measured: APF 1.42 m, CF 1.93 m, CFP 1.51 m, "
+        "ICF-PRM 1.47 m, ICF-PRM@paper 1.52 m; the paper: 1.41-1.86 m).",
+        [0.9357, 0.4297, 0.0077, -1.5462, -0.0035, 1.9759, 1.7294],
+        [-0.9332, 0.4297, -0.0107, -1.5462, 0.0048, 1.9759, -0.1594],
+        (Obstacle("sphere", (0.15,), (0.47, 0.0, 0.38), name="ball"),),
+    )
+
+
+def static2() -> Scenario:
+    return make_scenario(
+        "static2",
+        "Looks simple, needs a complex joint motion: from the robot's side (0.05 m in front, "
+        "0.6 m to the left, 0.3 m high, tool down) to a goal 0.15 m behind a wall, reached with "
+        "the tool pointing forward (+x) through a 0.6 m x 0.6 m window to the right of the "
+        "robot's front. The goal configurations fold the wrist (joints 5 and 6 near 2.6 rad), "
+        "so the shoulder has to swing 1.5 rad while the elbow and the hand thread through the "
+        "window. Measured: APF stalls 3.8 cm short, link 5 at the window's edge; CF circles "
+        "until the 60 s limit; CFP's agents stall; ICF-PRM reaches it (1.49 m).",
+        [1.4874, 0.1857, 0.0002, -1.9016, 0.0, 2.0874, 2.2731],
+        [-0.02, -0.1986, -0.2322, -2.1817, 2.5725, 2.6697, 1.2565],
+        _wall_with_window(0.45, -0.15, 0.5, 0.3, 0.3),
+    )
+
+
+def dynamic1() -> Scenario:
+    return make_scenario(
+        "dynamic1",
+        "One obstacle crossing the path: as in static1 the end effector moves 1.1 m along -y, "
+        "and a ball (radius 0.1 m) falls at 0.3 m/s through the middle of that path, its centre "
+        "at the end effector's height 2 s after the start - about when a robot moving at "
+        "0.3 m/s gets there. Measured: APF (1.37 m), CF (1.42 m), CFP (1.31 m) and ICF-PRM "
+        "(1.24 m) pass; the paper's CFP collided.",
+        [0.9357, 0.4297, 0.0077, -1.5462, -0.0035, 1.9759, 1.7294],
+        [-0.9332, 0.4297, -0.0107, -1.5462, 0.0048, 1.9759, -0.1594],
+        (
+            Obstacle(
+                "sphere",
+                (0.1,),
+                (0.45, 0.0, 0.9),
+                motion=Motion.constant((0, 0, -0.3)),
+                name="falling_ball",
+            ),
+        ),
+    )
+
+
+def dynamic2() -> Scenario:
+    return make_scenario(
+        "dynamic2",
+        "Two moving obstacles: the end effector moves 1.1 m across the robot's front (0.3, 0.55, "
+        "0.4) -> (0.45, -0.55, 0.3) while a ball (radius 0.08 m) swings sideways through the "
+        "path's first half (0.3 m amplitude, 0.2 Hz, up to 0.38 m/s) and a box slides in "
+        "(0.15 m/s) to park just before the goal from 3 s to 12 s, then rises out of the way "
+        "at 0.1 m/s. Measured: APF waits behind the box and arrives after 32 s (the paper's "
+        "after 34 s); CF's current takes the arm over the box and the rising box meets link 5 "
+        "(14.6 s); CFP (2.13 m) and ICF-PRM (2.02 m) pass.",
+        [1.0627, 0.2081, 0.0098, -1.6118, -0.0021, 1.8199, 1.8582],
+        [-0.8841, 0.54, -0.0012, -1.3732, 0.0007, 1.9132, -0.1],
+        (
+            Obstacle(
+                "sphere",
+                (0.08,),
+                (0.45, 0.15, 0.4),
+                motion=Motion.sinusoid((0, 0.3, 0), 0.2),
+                name="swinging_ball",
+            ),
+            Obstacle(
+                "box",
+                (0.05, 0.08, 0.08),
+                (0.9, -0.33, 0.3),
+                motion=Motion.waypoints(
+                    (0, 3, 12, 18),
+                    ((0.9, -0.33, 0.3), (0.45, -0.33, 0.3), (0.45, -0.33, 0.3), (0.45, -0.33, 0.9)),
+                ),
+                name="sliding_box",
+            ),
+        ),
+    )
+
+
+# The first, smaller designs (end-effector paths of 0.35-1.3 m), kept for regression: tests and
+# the tables before 2026-12-15 use them (those tables call them by the names above).
+
+
+def static1_compact() -> Scenario:
+    return make_scenario(
+        "static1-compact",
         "Plain end-effector detour: the straight line from start to goal (0.7 m along -y at "
         "0.35 m height) runs through a ball of radius 0.12 m, 5 cm below and 2 cm behind its "
         "centre; the end effector has to go around it while the arm itself stays clear.",
@@ -119,9 +209,9 @@ def static1() -> Scenario:
     )
 
 
-def static2() -> Scenario:
+def static2_compact() -> Scenario:
     return make_scenario(
-        "static2",
+        "static2-compact",
         "Looks simple, needs a complex joint motion: the goal is 0.15 m behind a wall, reached "
         "with the tool pointing forward (+x) through a 0.44 m x 0.40 m window. The only "
         "collision-free goal configurations have the shoulder turned by about 1.5 rad and the "
@@ -130,13 +220,13 @@ def static2() -> Scenario:
         "elbow or forearm into the wall.",
         [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785],
         [1.5128, -1.2715, -1.2353, -2.3326, -2.6710, 2.3810, -0.8204],
-        _wall_with_window(0.45, 0.5, 0.22, 0.20),
+        _wall_with_window(0.45, 0.0, 0.5, 0.22, 0.20),
     )
 
 
-def dynamic1() -> Scenario:
+def dynamic1_compact() -> Scenario:
     return make_scenario(
-        "dynamic1",
+        "dynamic1-compact",
         "One obstacle crossing the path: as in static1 the end effector moves 0.7 m along -y, "
         "and a ball (radius 0.08 m) falls at 0.3 m/s through the middle of that path, crossing "
         "the end effector's height about 1.8 s after the start.",
@@ -154,9 +244,9 @@ def dynamic1() -> Scenario:
     )
 
 
-def dynamic2() -> Scenario:
+def dynamic2_compact() -> Scenario:
     return make_scenario(
-        "dynamic2",
+        "dynamic2-compact",
         "Two obstacles moving across a diagonal path: a ball swinging sideways (0.25 m "
         "amplitude, 0.2 Hz, up to 0.31 m/s) in the middle of the path, and a box sliding toward "
         "the robot at 0.2 m/s, then stopping; the end effector must time or bend its motion "
@@ -250,6 +340,10 @@ SCENARIOS: dict[str, Callable[[], Scenario]] = {
     "dynamic1": dynamic1,
     "dynamic2": dynamic2,
     "complex": complex_scene,
+    "static1-compact": static1_compact,
+    "static2-compact": static2_compact,
+    "dynamic1-compact": dynamic1_compact,
+    "dynamic2-compact": dynamic2_compact,
     "complex-compact": complex_compact,
 }
 
