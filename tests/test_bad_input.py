@@ -91,15 +91,27 @@ CLI_CASES = [
     (["run", "static1-compact", "--budget", "nan"], "expected seconds in (0, 3600], got 'nan'"),
     (["run", "static1-compact", "--refine", "-2"], "expected an integer in 0..1000, got '-2'"),
     (["run", "static1-compact", "--mode", "fast"], "unknown --mode 'fast'"),
-    (["run", "static1-compact", "--goal", "nan", "0", "0"], "--goal [nan, 0.0, 0.0] must be finite"),
+    (
+        ["run", "static1-compact", "--goal", "nan", "0", "0"],
+        "--goal [nan, 0.0, 0.0] must be finite",
+    ),
     (["run", "static1-compact", "--goal", "1", "2"], "--goal: expected 3 arguments"),
     (["run", "static1-compact", "--method", "nope"], "unknown method 'nope'"),
     (["run", "nosuch"], "unknown scenario 'nosuch'"),
-    (["run", "static1-compact", "--out", "/proc/icf-nope"], "--out '/proc/icf-nope': cannot write there"),
+    (
+        ["run", "static1-compact", "--out", "/proc/icf-nope"],
+        "--out '/proc/icf-nope': cannot write there",
+    ),
     (["run", "static1-compact", "--out", "{root}/a_file"], "a_file': cannot write there"),
-    (["run", "static1-compact", "--sensor", "camera", "--cameras", "nope"], "unknown cameras ['nope']"),
+    (
+        ["run", "static1-compact", "--sensor", "camera", "--cameras", "nope"],
+        "unknown cameras ['nope']",
+    ),
     (["run", "static1-compact", "--sensor", "lidar"], "invalid choice: 'lidar'"),
-    (["run", "static1-compact", "--method", "rrtconnect", "--set", "v_max=0.2"], "--set does not apply"),
+    (
+        ["run", "static1-compact", "--method", "rrtconnect", "--set", "v_max=0.2"],
+        "--set does not apply",
+    ),
     (["run", "{root}/outside.yaml"], "outside.yaml: start configuration puts joint1 at 3.5000"),
     (["run", "{root}/colliding.yaml"], "colliding.yaml: start configuration collides:"),
     (

@@ -103,8 +103,8 @@ def test_ending_icf_run_leaves_no_process_and_keeps_the_run(tmp_path, how):
     """SIGTERM: `icf run` ends with exit 130, a one-line message and the run so far saved
     (reason "interrupted"); SIGKILL: its OMPL worker ends too (it once lived on at 66 % CPU)."""
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "icf_jax.cli", "run", "static2-compact", "--method", "icf-rrtconnect",
-           "--out", str(out)]  # fmt: skip
+    cmd = [sys.executable, "-m", "icf_jax.cli", "run", "static2-compact",
+           "--method", "icf-rrtconnect", "--out", str(out)]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     err: list[str] = []
     reader = threading.Thread(target=lambda: err.extend(iter(proc.stderr.readline, "")))

@@ -126,7 +126,15 @@ def test_icf_run_with_a_global_planner_alone(tmp_path):
 
     out = tmp_path / "rrtc"
     result = run_icf(
-        "run", "static1-compact", "--method", "rrtconnect", "--budget", "2", "--out", str(out), "--quiet"
+        "run",
+        "static1-compact",
+        "--method",
+        "rrtconnect",
+        "--budget",
+        "2",
+        "--out",
+        str(out),
+        "--quiet",
     )
     assert result.returncode == 0, result.stderr
     assert "global plan" in result.stdout and "(*)" in result.stdout

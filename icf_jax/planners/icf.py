@@ -10,8 +10,8 @@ a stronger nullspace pull toward the plan, the nullspace manipulability force, a
 circular field. Every agent of a plan also carries the plan's last configuration (``q_posture``)
 with a nullspace pull toward it of at least ``posture_gain``: beyond the paper, which passes the
 plan on only as field vectors, this resolves the arm's redundancy as the plan does — without it
-the arm reached the goal position in static2-compact on an IK branch where the goal orientation needs a
-joint beyond its limit, and stalled there. They replace the worst agents of the pool.
+the arm reached the goal position in static2-compact on an IK branch where the goal orientation
+needs a joint beyond its limit, and stalled there. They replace the worst agents of the pool.
 Between plans the pool works as in CFP (evaluation, hysteresis, deviation deletion, fallback),
 including CFP's creation of agents where a prediction meets an obstacle (heuristic field vectors
 for that obstacle, at most ``spawn_per_cycle`` encounters a cycle): a plan made in a static
@@ -376,8 +376,8 @@ class ICFPlanner:
         self.committed_at = None
         # heuristic agents (as CFP's first ones) stay in the pool next to the plans' agents: the
         # robot has agents before the first plan arrives and when plans fail (measured: without
-        # them static2-compact collided whenever no plan came, and in 1 of 3 PRM seeds whose field sets
-        # all collided)
+        # them static2-compact collided whenever no plan came, and in 1 of 3 PRM seeds whose field
+        # sets all collided)
         kin = forward_kinematics(self.world.model, state.q)
         self.spawner.start_pos = kin.ee_pos
         points = jnp.concatenate([kin.ee_pos[None], kin.cp_pos])
