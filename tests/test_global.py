@@ -18,7 +18,7 @@ from icf_jax.global_planning.extraction import (
     extract_field_vectors,
     obstacle_distances,
 )
-from icf_jax.global_planning.ompl_plan import PlanRequest, plan, resample
+from icf_jax.global_planning.ompl_plan import RESOLUTION, PlanRequest, plan, resample
 from icf_jax.global_planning.validity import SphereValidity, primitive_distance
 from icf_jax.global_planning.worker import PlannerWorker
 from icf_jax.world.cloud import cloud_at, cloud_template
@@ -215,3 +215,35 @@ def test_joint_limit_round_off_is_clipped_and_excursions_reported():
     goal[0] = hi[0] + 1e-3  # a real excursion
     res = plan(PlanRequest(sc.robot, sc.obstacles, q_start, tuple(goal), "rrtconnect", 2.0))
     assert res.status == "invalid goal (outside the joint limits)" and res.path is None
+
+
+def test_validity_resolution_lets_no_sphere_skip_a_surface():
+    """Between two checked states of an edge (RESOLUTION x the joint space's extent apart) no
+    collision sphere moves as far as twice its margin-inflated radius, so no surface, however
+    thin, lies between two checks unseen. OMPL's default 0.01 moved spheres up to 12 cm (3.7x
+    that bound) and let RRTConnect plans pass through static2's 4 cm wall."""
+    import mujoco
+
+    m = ij.panda_source().mjmodel()
+    d = mujoco.MjData(m)
+    lo, hi = m.jnt_range[:7, 0], m.jnt_range[:7, 1]
+    step = RESOLUTION * np.linalg.norm(hi - lo)  # OMPL: a fraction of the maximum extent
+    spheres = [
+        g
+        for g in range(m.ngeom)
+        if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE
+        and (m.geom_contype[g] or m.geom_conaffinity[g])
+    ]
+    bound = 2 * (m.geom_size[spheres, 0] + PlanRequest.margin)
+    rng = np.random.default_rng(0)
+    worst = 0.0
+    for _ in range(300):
+        q = rng.uniform(lo, hi)
+        u = rng.normal(size=7)
+        d.qpos[:7] = q
+        mujoco.mj_kinematics(m, d)
+        a = d.geom_xpos[spheres].copy()
+        d.qpos[:7] = q + step * u / np.linalg.norm(u)
+        mujoco.mj_kinematics(m, d)
+        worst = max(worst, float((np.linalg.norm(d.geom_xpos[spheres] - a, axis=1) / bound).max()))
+    assert worst < 1.0

@@ -21,6 +21,15 @@ from .validity import SphereValidity
 PLANNERS = ("prm", "rrtstar", "rrtconnect")
 
 
+# Validity checking resolution, a fraction of the joint space's maximum extent (OMPL's convention).
+# OMPL's default 0.01 is 0.13 rad for the Panda (extent 13 rad): the hand moves up to ~10 cm
+# between two checks, more than static2's 4 cm wall, and 3 of 20 RRTConnect plans there passed
+# through its top bar (up to 7 mm deep; 0 of 19 at 0.002, measured 2026-12-15 by checking each
+# plan at 50 states per segment with the judge). At 0.002 (0.026 rad) the gap is ~2 cm, under the
+# robot's collision-sphere radii, so the 5 mm margin covers it.
+RESOLUTION = 0.002
+
+
 @dataclasses.dataclass(frozen=True)
 class PlanRequest:
     """What the worker needs for one plan (picklable; obstacles static at their positions)."""
@@ -31,7 +40,7 @@ class PlanRequest:
     q_goal: tuple[float, ...]
     planner: str = "prm"
     time_budget: float = 1.0  # s of planning
-    resolution: float = 0.01  # validity checking resolution, fraction of the space extent
+    resolution: float = RESOLUTION  # validity checking resolution, fraction of the space extent
     num_states: int = 32
     margin: float = 0.005  # m of clearance a valid state keeps
     simplify: float = 0.05  # s of path simplification after solving (0: none)

@@ -58,7 +58,7 @@ from ..agents.rollout import RobotState
 from ..control import AGENT_JLA_MARGIN, DEFAULTS, REF_WAYPOINTS, ControlParams, make_params
 from ..fields.heuristics import HEURISTICS
 from ..global_planning.extraction import Extraction, extract_field_vectors
-from ..global_planning.ompl_plan import PlanRequest, PlanResponse, obstacles_at
+from ..global_planning.ompl_plan import RESOLUTION, PlanRequest, PlanResponse, obstacles_at
 from ..global_planning.timing import time_path
 from ..global_planning.worker import PlannerWorker
 from ..robot.kinematics import end_effector_position, forward_kinematics
@@ -120,7 +120,7 @@ class ICFPlanner:
         *,
         profile: Profile = PROFILES["default"],
         config: PoolConfig | None = None,
-        resolution: float = 0.01,
+        resolution: float = RESOLUTION,
         radius: float = 0.2,
         num_states: int = 32,
         real_dt: float = 0.01,

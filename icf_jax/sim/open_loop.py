@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..control import DEFAULTS
-from ..global_planning.ompl_plan import PLANNERS, PlanRequest, plan
+from ..global_planning.ompl_plan import PLANNERS, RESOLUTION, PlanRequest, plan
 from ..global_planning.timing import time_path
 from ..robot.kinematics import forward_kinematics
 from ..robot.so3 import rotation_error
@@ -30,7 +30,7 @@ def simulate_global(
     planner: str = "rrtconnect",
     *,
     time_budget: float = 5.0,
-    resolution: float = 0.01,
+    resolution: float = RESOLUTION,
     num_states: int = 64,
     spacing: float = 0.03,
     seed: int = 0,
