@@ -19,13 +19,15 @@ import numpy as np
 import icf_jax as ij
 from icf_jax.bench.report import device_description, today, update_section
 from icf_jax.global_planning.extraction import extract_field_vectors
-from icf_jax.global_planning.ompl_plan import PLANNERS, PlanRequest, plan
+from icf_jax.global_planning.ompl_plan import PLANNERS, RESOLUTION, PlanRequest, plan
 from icf_jax.global_planning.validity import SphereValidity
 from icf_jax.world.cloud import cloud_at
 from icf_jax.world.scene import build_world
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
 SCENES = ("static1-compact", "static2-compact", "complex-compact")
+PLAN_SCENES = (*SCENES, "static2")  # the paper-scale static2: its 4 cm wall needs the resolution
+PREVIOUS_RESOLUTION = 0.01  # OMPL's default, used until 2026-12-15
 
 
 def checks_per_second(sc, n: int = 20000) -> tuple[float, float]:
@@ -67,35 +69,36 @@ def main() -> None:
     lines += [
         "",
         f"Planning time from start to goal configuration ({args.repeats} plans each, budget "
-        f"{args.budget} s, resolution 0.01, margin 5 mm; RRT* always uses its whole budget):",
+        f"{args.budget} s, margin 5 mm; RRT* always uses its whole budget), at the validity "
+        f"resolution used until 2026-12-15 ({PREVIOUS_RESOLUTION}) and the current one "
+        f"({RESOLUTION}), in the same run:",
         "",
-        "| scene | planner | solved | median time [s] | max time [s] | median checks/s |",
-        "|---|---|---:|---:|---:|---:|",
+        "| scene | planner | resolution | solved | median time [s] | max time [s] "
+        "| median checks/s |",
+        "|---|---|---:|---:|---:|---:|---:|",
     ]
-    for name in SCENES:
+    for name in PLAN_SCENES:
         sc = ij.load_scenario(name)
         for planner in PLANNERS:
-            res = [
-                plan(
-                    PlanRequest(
-                        sc.robot,
-                        tuple(sc.obstacles),
-                        tuple(sc.q_start),
-                        tuple(sc.q_goal),
-                        planner,
-                        args.budget,
-                    )
+            for resolution in (PREVIOUS_RESOLUTION, RESOLUTION):
+                request = PlanRequest(
+                    sc.robot,
+                    tuple(sc.obstacles),
+                    tuple(sc.q_start),
+                    tuple(sc.q_goal),
+                    planner,
+                    args.budget,
+                    resolution,
                 )
-                for _ in range(args.repeats)
-            ]
-            times = [r.planning_time for r in res]
-            rate = np.median([r.checks_per_s for r in res])
-            ok = sum(r.solved for r in res)
-            lines.append(
-                f"| {name} | {planner} | {ok}/{len(res)} | {np.median(times):.3f} "
-                f"| {max(times):.3f} | {rate:,.0f} |"
-            )
-            print(lines[-1])
+                res = [plan(request) for _ in range(args.repeats)]
+                times = [r.planning_time for r in res]
+                rate = np.median([r.checks_per_s for r in res])
+                ok = sum(r.solved for r in res)
+                lines.append(
+                    f"| {name} | {planner} | {resolution} | {ok}/{len(res)} "
+                    f"| {np.median(times):.3f} | {max(times):.3f} | {rate:,.0f} |"
+                )
+                print(lines[-1])
     lines += [
         "",
         "One extraction (batched FK of a 32-state joint path, Algorithms 1 and 2 for the end "
