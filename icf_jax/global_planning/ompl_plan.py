@@ -25,8 +25,9 @@ PLANNERS = ("prm", "rrtstar", "rrtconnect")
 # OMPL's default 0.01 is 0.13 rad for the Panda (extent 13 rad): the hand moves up to ~10 cm
 # between two checks, more than static2's 4 cm wall, and 3 of 20 RRTConnect plans there passed
 # through its top bar (up to 7 mm deep; 0 of 19 at 0.002, measured 2026-12-15 by checking each
-# plan at 50 states per segment with the judge). At 0.002 (0.026 rad) the gap is ~2 cm, under the
-# robot's collision-sphere radii, so the 5 mm margin covers it.
+# plan at 50 states per segment with the judge). At 0.002 (0.026 rad) a collision sphere moves
+# at most 2.7 cm between checks, less than twice its margin-inflated radius (tested), so no
+# surface fits between two checks; plans take 2-9x longer (docs/benchmarks.md).
 RESOLUTION = 0.002
 
 

@@ -102,7 +102,8 @@ def _wall_with_window(
     )
 
 
-# The paper-scale scenes (2026-12-15): end-effector paths of 1.1-2.6 m, as the paper's 1.3-2.2 m.
+# The paper-scale scenes (2026-12-15): straight end-effector lines of 0.95-1.2 m, detours of
+# 1.2-2.9 m (the paper's paths: 1.3-2.2 m).
 # Their descriptions quote what each method did there (lockstep, seed 0, this project's 2-core
 # VM); docs/results.md has the table over seeds.
 
