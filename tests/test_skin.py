@@ -116,6 +116,9 @@ def test_controller_with_kept_lists_gives_the_gathering_command(method):
     for t in range(steps):
         q = q0 + 0.004 * t * direction
         dq = rng.normal(scale=0.3, size=7)
+        if t == steps // 2:  # a NaN q is refused by name and leaves no list behind it
+            with pytest.raises(ValueError, match="joint positions q"):
+                kept.command(q * np.nan, dq, cloud, index=index)
         assert_close(
             kept.command(q, dq, cloud, index=index), every.command(q, dq, cloud, index=index), 2e-5
         )
