@@ -20,7 +20,7 @@ from pathlib import Path
 
 from icf_jax.bench.report import update_section
 
-SCENES = ("static1-compact", "static2-compact", "dynamic2-compact", "complex-compact")
+SCENES = ("static1", "static2", "dynamic2", "complex")  # the paper-scale scenes
 
 
 def one(scene: str, method: str, seed: int, sensor: str, out: Path) -> dict:
@@ -70,15 +70,16 @@ def main() -> None:
     body = table(rows, args.scenes, args.sensors, args.method)
     print("\n" + body)
     if args.report:
-        update_section(args.report, "bench-camera", _HEAD.format(log=log) + body, "Results")
+        head = _HEAD.format(log=log, seeds=args.seeds - 1, scenes=", ".join(args.scenes))
+        update_section(args.report, "bench-camera", head + body, "Results")
 
 
 _HEAD = """### Depth cameras against full knowledge (`scripts/bench_camera.py`)
 
 ICF on what two depth cameras (`front`, `left`) see (`icf run SCENARIO --sensor camera`) beside
-the same runs with full knowledge of the surfaces (`--sensor primitives`), seeds 0-9, lockstep;
-clearance = the smallest robot-obstacle distance of a run as MuJoCo judges the true geometry.
-Runs: `{log}`.
+the same runs with full knowledge of the surfaces (`--sensor primitives`) in {scenes}; seeds from
+0 up to {seeds} (the runs column says how many ran), lockstep; clearance = the smallest
+robot-obstacle distance of a run as MuJoCo judges the true geometry. Runs: `{log}`.
 
 """
 
