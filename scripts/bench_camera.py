@@ -78,7 +78,7 @@ _HEAD = """### Depth cameras against full knowledge (`scripts/bench_camera.py`)
 
 ICF on what two depth cameras (`front`, `left`) see (`icf run SCENARIO --sensor camera`) beside
 the same runs with full knowledge of the surfaces (`--sensor primitives`) in {scenes}; seeds from
-0 up to {seeds} (the runs column says how many ran), lockstep; clearance = the smallest
+0 up to {seeds} (each success cell counts the runs that ran), lockstep; clearance = the smallest
 robot-obstacle distance of a run as MuJoCo judges the true geometry. Runs: `{log}`.
 
 """
