@@ -16,6 +16,7 @@ from jaxtyping import Array, Float
 from .._pytree import PyTree
 from ..control import ControlParams
 from ..robot.kinematics import forward_kinematics, jacobians
+from ..world.distance_map import map_distance
 from ..world.primitives import MOTIONS, ObstacleSet, obstacle_states, scene_signed_distance
 from ..world.scene import World
 from .rollout import RobotState, step
@@ -41,8 +42,10 @@ class AgentTrace(PyTree):
     ee_rot: Float[Array, "t 3 3"]
     cp_pos: Float[Array, "t k 3"]  # body control points
     # exact distance of the end effector (row 0) and each body control point to each obstacle
+    # (the primitives, also with a sensor: CFP's bookkeeping per obstacle has no sensed twin)
     cp_distance: Float[Array, "t k1 num_obstacles"]
-    clearance: Float[Array, " t"]  # min over robot spheres of (exact SDF to primitives - radius)
+    # min over robot spheres of (exact SDF to the primitives or the sensed map's distance - radius)
+    clearance: Float[Array, " t"]
     manipulability: Float[Array, " t"]  # sqrt(det(J J^T)) of the end-effector Jacobian
 
 
@@ -51,8 +54,11 @@ def _record(state: RobotState, world: World) -> AgentTrace:
     kin = forward_kinematics(model, state.q)
     jac = jacobians(model, kin).ee
     positions, _ = obstacle_states(world.obstacles, state.t)
-    sdf = scene_signed_distance(world.obstacles, positions, kin.sphere_pos)
-    clearance = jnp.min(sdf - model.sphere_radius[:, None])
+    if world.distance is None:
+        sdf = scene_signed_distance(world.obstacles, positions, kin.sphere_pos)
+        clearance = jnp.min(sdf - model.sphere_radius[:, None])
+    else:  # a sensor's map: what the cameras saw, not the primitives
+        clearance = jnp.min(map_distance(world.distance, kin.sphere_pos) - model.sphere_radius)
     points = jnp.concatenate([kin.ee_pos[None], kin.cp_pos])
     manip = jnp.sqrt(jnp.maximum(jnp.linalg.det(jac @ jac.T), 0.0))
     return AgentTrace(

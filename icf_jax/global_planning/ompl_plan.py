@@ -1,7 +1,8 @@
 """One joint-space plan with OMPL (PRM, RRT*, RRTConnect), run inside the worker process.
 
 The state space is the arm's joint box; validity is :class:`SphereValidity` (collision spheres
-against the obstacles, frozen at their positions at the request time) with a coarse checking
+against the obstacles, frozen at their positions at the request time; :class:`MapValidity`
+against a sensed distance map in runs with cameras) with a coarse checking
 resolution (a fraction of the space's extent, OMPL's convention). The solution is interpolated to
 exactly ``num_states`` states so the extraction has one static shape. RRT* spends its whole time
 budget improving the path; PRM and RRTConnect return at their first solution.
@@ -15,8 +16,9 @@ import time
 import numpy as np
 
 from ..robot.model import RobotSource
+from ..world.distance_map import DistanceMap
 from ..world.primitives import Obstacle
-from .validity import SphereValidity
+from .validity import MapValidity, SphereValidity
 
 PLANNERS = ("prm", "rrtstar", "rrtconnect")
 
@@ -46,6 +48,8 @@ class PlanRequest:
     margin: float = 0.005  # m of clearance a valid state keeps
     simplify: float = 0.05  # s of path simplification after solving (0: none)
     request_id: int = 0
+    # a sensed distance map (NumPy values): validity against it instead of ``obstacles``
+    sensed: DistanceMap | None = None
 
     def __post_init__(self):
         if self.planner not in PLANNERS:
@@ -92,11 +96,18 @@ def plan(request: PlanRequest) -> PlanResponse:
     from ompl import util as ou
 
     ou.setLogLevel(ou.LOG_WARN)
-    key = (request.robot, request.obstacles, request.margin)
-    checker = _CHECKERS.get(key)
-    if checker is None:
-        _CHECKERS.clear()
-        checker = _CHECKERS[key] = SphereValidity(request.robot, request.obstacles, request.margin)
+    checker: SphereValidity | MapValidity
+    if request.sensed is not None:  # a new map with every sensor frame: nothing to cache
+        checker = MapValidity(request.robot, request.sensed, request.margin)
+    else:
+        key = (request.robot, request.obstacles, request.margin)
+        cached = _CHECKERS.get(key)
+        if cached is None:
+            _CHECKERS.clear()
+            cached = _CHECKERS[key] = SphereValidity(
+                request.robot, request.obstacles, request.margin
+            )
+        checker = cached
     checks0 = checker.checks
     n = len(request.q_start)
     lo, hi = checker.mj.jnt_range[:n, 0], checker.mj.jnt_range[:n, 1]

@@ -10,7 +10,11 @@ Two paths over the same geometry (the robot's sphere geoms, the primitives at fi
   signed-distance function of every sphere to every primitive, vectorised over spheres,
   obstacles and configurations (tested against the JAX SDF and the judge).
 
-Used by the OMPL worker, so it imports neither JAX nor OMPL.
+:class:`MapValidity` makes the same checks against a sensed :class:`~icf_jax.world.
+distance_map.DistanceMap` (a run with cameras): sphere centres by ``mj_kinematics``, distances
+by the map's trilinear lookup.
+
+Used by the OMPL worker, which computes nothing with JAX and imports no OMPL here.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ import mujoco
 import numpy as np
 
 from ..robot.model import RobotSource
+from ..world.distance_map import DistanceMap, map_distance_np
 from ..world.primitives import Motion, Obstacle
 
 
@@ -121,3 +126,39 @@ class SphereValidity:
         mujoco.mj_kinematics(self.mj, self.data)
         mujoco.mj_collision(self.mj, self.data)
         return int(self.data.ncon) == 0
+
+
+_ROBOT_ONLY: dict[RobotSource, SphereValidity] = {}
+
+
+class MapValidity:
+    """:class:`SphereValidity`'s checks against a sensed distance map instead of primitives."""
+
+    def __init__(self, robot: RobotSource, sensed: DistanceMap, margin: float = 0.0) -> None:
+        kin = _ROBOT_ONLY.get(robot)
+        if kin is None:  # the robot's MuJoCo model, compiled once per process
+            _ROBOT_ONLY.clear()
+            kin = _ROBOT_ONLY[robot] = SphereValidity(robot, ())
+        self._kin, self.mj = kin, kin.mj
+        values = np.asarray(sensed.values, np.float64)  # once, not at every check
+        self.sensed = dataclasses.replace(sensed, values=values)  # type: ignore[arg-type]
+        self.radius, self.margin = kin.radius, float(margin)
+        self.checks = 0
+
+    def clearance(self, q: np.ndarray) -> float:
+        """Minimum over spheres of (map distance - radius) [m]."""
+        self.checks += 1
+        centres = self._kin.sphere_centres(np.asarray(q, dtype=float))
+        return float(np.min(map_distance_np(self.sensed, centres) - self.radius))
+
+    def clearance_batch(self, qs: np.ndarray) -> np.ndarray:
+        """:meth:`clearance` of many configurations (k, n) at once: (k,)."""
+        qs = np.atleast_2d(np.asarray(qs, dtype=float))
+        self.checks += len(qs)
+        centres = np.stack([self._kin.sphere_centres(q).copy() for q in qs])  # (k, s, 3)
+        d = map_distance_np(self.sensed, centres.reshape(-1, 3)).reshape(len(qs), -1)
+        return np.min(d - self.radius[None], axis=1)
+
+    def valid(self, q: np.ndarray) -> bool:
+        """True if every sphere is more than ``margin`` from the sensed voxels."""
+        return self.clearance(q) > self.margin

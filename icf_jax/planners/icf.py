@@ -1,7 +1,8 @@
 """ICF: predictive agents whose field vectors come from a global joint-space plan.
 
 Every ``replan`` seconds of robot time the planner sends the OMPL worker a request — the current
-configuration, the scenario's goal configuration and a static snapshot of the obstacles — and
+configuration, the scenario's goal configuration and a static snapshot of the obstacles (with a
+sensor: the latest frame's distance map, nothing of the primitives) — and
 when the joint path comes back, Algorithms 1 and 2 turn it into field-vector sets B_A1 and B_A2
 (``extract_field_vectors``; where a pair is degenerate, B_A2 falls back to B_A1 and B_A1 to the
 current best agent's B_best). New agents are then (P_best, B_best), (P_best, B_A1),
@@ -195,24 +196,28 @@ class ICFPlanner:
         self.committed_at: float | None = None  # robot time of the commitment to the plan
 
     # -- the global planner ---------------------------------------------------------------------
+    def plan_request(self, state: RobotState, budget: float | None = None) -> PlanRequest:
+        """The request for a plan from ``state``: the obstacles frozen at ``state.t``, or, with
+        cameras, the latest frame's distance map and no primitives."""
+        sensed = self.world.distance
+        return PlanRequest(
+            self.scenario.robot,
+            obstacles_at(self.scenario.obstacles, float(state.t)) if sensed is None else (),
+            tuple(float(x) for x in np.asarray(state.q)),
+            tuple(float(x) for x in self.scenario.q_goal),
+            self.global_planner,
+            budget or self.time_budget,
+            self.resolution,
+            self.num_states,
+            request_id=self.requests,
+            sensed=None if sensed is None else jax.device_get(sensed),
+        )
+
     def _request(self, state: RobotState, budget: float | None = None) -> None:
         assert self.worker is not None
-        t = float(state.t)
         self.requests += 1
-        self.worker.submit(
-            PlanRequest(
-                self.scenario.robot,
-                obstacles_at(self.scenario.obstacles, t),
-                tuple(float(x) for x in np.asarray(state.q)),
-                tuple(float(x) for x in self.scenario.q_goal),
-                self.global_planner,
-                budget or self.time_budget,
-                self.resolution,
-                self.num_states,
-                request_id=self.requests,
-            )
-        )
-        self.requested_at = t
+        self.worker.submit(self.plan_request(state, budget))
+        self.requested_at = float(state.t)
 
     def _receive(self, response: PlanResponse | None) -> None:
         if response is None:

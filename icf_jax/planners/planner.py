@@ -73,9 +73,11 @@ class FixedPlanner:
 
 def sense_agents(planner: Any, world: World) -> None:
     """An agent planner's :meth:`Planner.sense`: its agents, their spawner and its own world
-    take ``world``'s cloud and index (their goal and obstacles stay)."""
+    take ``world``'s cloud, index and distance map (their goal and obstacles stay)."""
     for holder in (planner, planner.pool, planner.spawner):
-        holder.world = holder.world.replace(cloud=world.cloud, index=world.index)
+        holder.world = holder.world.replace(
+            cloud=world.cloud, index=world.index, distance=world.distance
+        )
 
 
 def agent_decision(

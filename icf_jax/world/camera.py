@@ -21,6 +21,11 @@ samples:
 - velocities: from the known motion of the obstacle each ray hit (the simulation knows it; a real
   system would track the clusters), zero for a static scene (whose cloud is then ``still``).
 
+- a distance map of the frame's points (:mod:`~icf_jax.world.distance_map`, ``map_cell``) for
+  what needs distances rather than forces: the agents' clearance cost and the global planner's
+  validity check, so that a run with a sensor uses nothing of the scene but what the cameras see
+  (the MuJoCo judge alone checks the true geometry).
+
 Frames come at the camera rate (``DepthSensor.rate``, the fastest camera's); between frames the
 last one is held, as a controller would.
 """
@@ -36,6 +41,7 @@ import mujoco
 import numpy as np
 
 from .cloud import PointCloud, cloud_from_points, empty_cloud
+from .distance_map import MAP_CELL, build_distance_map, robot_map_box
 from .mujoco_scene import obstacle_spec
 from .primitives import Obstacle, ObstacleError
 from .scene import World, with_fixed_cloud
@@ -154,6 +160,7 @@ class DepthSensor:
         max_obstacles: int | None = None,
         cluster_radius: float | None = None,
         associate: float = 0.15,
+        map_cell: float = MAP_CELL,
         seed: int = 0,
     ):
         if not cameras:
@@ -168,6 +175,8 @@ class DepthSensor:
         pitch = max(math.radians(c.fov_y) / c.height for c in self.cameras)
         self.cluster_radius = cluster_radius or max(0.05, 3 * pitch * 1.5)
         self.associate = associate
+        self.map_cell = map_cell
+        self._box: tuple | None = None  # the robot's distance-map grid, on the first frame
         self.rng = np.random.default_rng(seed)
         spec, self._mocap_names = obstacle_spec(self.obstacles)
         self.mj = spec.compile()
@@ -215,7 +224,9 @@ class DepthSensor:
     def cloud(self, t: float, dtype=jnp.float32) -> PointCloud:
         """The segmented cloud of the frame at ``t``: estimated normals, associated cluster ids,
         the hit obstacles' velocities (none for a static scene)."""
-        f = self.frame(t)
+        return self._segmented(self.frame(t), dtype)
+
+    def _segmented(self, f: Frame, dtype) -> PointCloud:
         if len(f.points) < 3:  # (almost) nothing in view: an empty cloud of the same capacity
             return empty_cloud(self.capacity, moving=self.moving, dtype=dtype)
         sensors = np.asarray([c.pos for c in self.cameras], dtype=np.float64)[f.camera]
@@ -233,10 +244,18 @@ class DepthSensor:
         return cloud.replace(obstacle_id=jnp.asarray(ids))
 
     def sensed(self, world: World, t: float) -> World:
-        """``world`` sensing this sensor's frame at ``t`` (a fixed cloud and its culling index,
-        of the same shapes every frame)."""
-        cloud = self.cloud(t, world.model.dtype)
-        return with_fixed_cloud(world, cloud, max_candidates=CANDIDATES)
+        """``world`` sensing this sensor's frame at ``t``: a fixed cloud and its culling index
+        (for the forces) and the frame's distance map (for the agents' clearance and the global
+        planner), of the same shapes every frame."""
+        f = self.frame(t)
+        dtype = world.model.dtype
+        cloud = self._segmented(f, dtype)
+        if self._box is None:
+            self._box = robot_map_box(world.model, self.map_cell)
+        origin, dims = self._box
+        distance = build_distance_map(f.points, origin, self.map_cell, dims, dtype=dtype)
+        sensed = with_fixed_cloud(world, cloud, max_candidates=CANDIDATES)
+        return sensed.replace(distance=distance)
 
     def _associate(self, points: np.ndarray, clusters: np.ndarray) -> np.ndarray:
         """Cluster labels renamed after the previous frame's: each cluster takes the label of

@@ -15,6 +15,7 @@ from jaxtyping import Array, Float
 from .._pytree import PyTree
 from ..robot.model import RobotModel
 from .cloud import CloudTemplate, PointCloud, cloud_at, cloud_template, sample_surface
+from .distance_map import DistanceMap
 from .neighbours import CloudIndex, build_index, fitted, robot_grid
 from .primitives import ObstacleSet, stack_obstacles
 from .scenarios import Scenario
@@ -30,6 +31,9 @@ class World(PyTree):
     goal_rot: Float[Array, "3 3"]
     cloud: PointCloud | None = None  # a fixed cloud used instead of the template (static scenes)
     index: CloudIndex | None = None  # its range-culling index
+    # a sensed distance map: if given, the agents' clearance cost and the global planner use it
+    # instead of ``obstacles`` (a sensor's frames: nothing but the cameras then)
+    distance: DistanceMap | None = None
 
 
 def scene_cloud(world: World, t: Float[Array, ""]) -> PointCloud:

@@ -1,0 +1,147 @@
+"""The sensed distance map: its values against brute-force nearest-point distances, the jitted
+lookup against its NumPy twin, the planner's validity against the exact primitives on a dense
+cloud, and a plan made in the map alone (no primitives)."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import icf_jax as ij
+from icf_jax.global_planning.ompl_plan import PlanRequest, plan
+from icf_jax.global_planning.validity import MapValidity, SphereValidity
+from icf_jax.world.cloud import cloud_at, sample_surface
+from icf_jax.world.distance_map import (
+    MAP_CELL,
+    build_distance_map,
+    map_distance,
+    map_distance_np,
+    robot_map_box,
+)
+from icf_jax.world.primitives import Obstacle
+from icf_jax.world.scene import build_world
+
+ORIGIN, CELL, DIMS = (-0.5, -0.5, -0.5), 0.05, (20, 20, 20)
+
+
+def _brute(points, x):
+    return np.min(np.linalg.norm(x[:, None] - points[None], axis=-1), axis=1)
+
+
+def test_values_at_cell_centres_are_distances_to_a_near_point():
+    """At a cell centre the value is the exact distance to the mean point of the nearest occupied
+    cell: never below the nearest point's distance, and above it by at most the voxel's extent."""
+    rng = np.random.default_rng(0)
+    points = rng.uniform(-0.4, 0.4, (40, 3))
+    dm = build_distance_map(points, ORIGIN, CELL, DIMS, dtype=jnp.float64)
+    i = rng.integers(0, 20, (300, 3))
+    centres = np.asarray(ORIGIN) + (i + 0.5) * CELL
+    got = np.asarray(dm.values)[tuple(i.T)]
+    exact = _brute(points, centres)
+    assert np.all(got >= exact - 1e-9)
+    assert np.all(got <= exact + np.sqrt(3) * CELL + 1e-9)
+    # with one point per cell far apart, the representative is the point: exact
+    lone = np.array([[0.013, -0.21, 0.3]])
+    dm1 = build_distance_map(lone, ORIGIN, CELL, DIMS, dtype=jnp.float64)
+    np.testing.assert_allclose(np.asarray(dm1.values)[tuple(i.T)], _brute(lone, centres))
+
+
+def test_plane_distance_is_exact_between_cells_and_jax_matches_numpy():
+    """A dense plane z = 0.1: the trilinear value at any height above it is the height (a
+    planar distance is linear, so interpolation adds nothing), in JAX and NumPy alike."""
+    g = np.linspace(-0.45, 0.45, 91)
+    points = np.stack([*np.meshgrid(g, g, indexing="ij"), np.full((91, 91), 0.1)], -1)
+    dm = build_distance_map(points.reshape(-1, 3), ORIGIN, CELL, DIMS, dtype=jnp.float64)
+    rng = np.random.default_rng(1)
+    x = np.column_stack([rng.uniform(-0.3, 0.3, (200, 2)), rng.uniform(0.15, 0.4, 200)])
+    np.testing.assert_allclose(map_distance_np(dm, x), x[:, 2] - 0.1, atol=2e-3)
+    np.testing.assert_allclose(np.asarray(map_distance(dm, jnp.asarray(x))), map_distance_np(dm, x))
+    # outside the grid: clamped to the border cells, never NaN
+    far = np.array([[5.0, 0.0, 0.3], [0.0, -7.0, -3.0]])
+    assert np.all(np.isfinite(map_distance_np(dm, far)))
+
+
+def test_no_point_in_the_grid_is_far_everywhere():
+    dm = build_distance_map(np.array([[9.0, 9.0, 9.0]]), ORIGIN, CELL, DIMS)
+    assert float(np.min(np.asarray(dm.values))) > 1.0
+
+
+def test_map_validity_matches_the_exact_clearance_on_a_dense_cloud():
+    """static2's surface at 1 cm: the map's clearance is within [-1 mm, +2 cm] of the exact one
+    (the primitives' SDF) for configurations within 10 cm of the wall — the map never invents
+    contact, and it misses by at most the points' spacing and a voxel's bias."""
+    sc = ij.load_scenario("static2")
+    world = build_world(sc, spacing=0.01)
+    cloud = cloud_at(world.template, world.obstacles, 0.0)
+    points = np.asarray(cloud.points)[np.asarray(cloud.valid)]
+    origin, dims = robot_map_box(world.model)
+    dm = build_distance_map(points, origin, MAP_CELL, dims)
+    exact, sensed = SphereValidity(sc.robot, sc.obstacles), MapValidity(sc.robot, dm)
+    lo, hi = exact.mj.jnt_range[:7].T
+    qs = np.random.default_rng(0).uniform(lo, hi, (600, 7))
+    a, b = exact.clearance_batch(qs), sensed.clearance_batch(qs)
+    near = (a > 0) & (a < 0.1)
+    assert near.sum() > 30
+    err = b[near] - a[near]
+    assert err.min() > -1e-3 and err.max() < 0.02, (err.min(), err.max())
+    assert [sensed.valid(q) for q in qs[:50]] == list(b[:50] > 0.0)
+
+
+def test_a_plan_in_the_map_alone():
+    """A request carrying a map plans in it: a box that only the map holds makes the goal
+    invalid; with the box beside the path the plan is solved and keeps the margin from it."""
+    sc = ij.load_scenario("static1")
+    origin, dims = robot_map_box(sc.robot.model())
+    ends = (tuple(map(float, sc.q_start)), tuple(map(float, sc.q_goal)))
+    hand = _hand(sc, sc.q_goal)
+
+    def box_map(centre):  # the surface of an axis-aligned 20 cm cube at ``centre``, 1 cm apart
+        box = Obstacle("box", (0.1, 0.1, 0.1), tuple(float(v) for v in centre))
+        return build_distance_map(sample_surface(box, 0.01)[0] + centre, origin, MAP_CELL, dims)
+
+    r = plan(PlanRequest(sc.robot, (), *ends, "rrtconnect", 2.0, sensed=box_map(hand)))
+    assert r.status == "invalid goal"
+    beside = box_map(hand + np.array([0.3, 0.0, 0.0]))
+    r = plan(PlanRequest(sc.robot, (), *ends, "rrtconnect", 2.0, sensed=beside))
+    assert r.solved and r.path is not None
+    pairs = zip(r.path[:-1], r.path[1:], strict=True)
+    fine = np.concatenate([np.linspace(a, b, 20) for a, b in pairs])
+    assert np.min(MapValidity(sc.robot, beside).clearance_batch(fine)) > 0.0
+
+
+def _hand(sc, q):
+    from icf_jax.world.scenarios import end_effector_pose
+
+    return end_effector_pose(sc.robot, np.asarray(q))[0]
+
+
+@pytest.mark.slow
+def test_icf_requests_plans_in_the_sensed_map():
+    """With a sensor frame, ICF's plan request carries the frame's map and no primitives;
+    without one, the primitives at the request time and no map."""
+    from icf_jax.agents.batch import predict
+    from icf_jax.agents.rollout import initial_state
+    from icf_jax.control import make_params
+    from icf_jax.planners.registry import make_planner
+    from icf_jax.world.camera import DepthSensor, cameras_from_names
+
+    sc = ij.load_scenario("static1-compact")
+    world = build_world(sc)
+    planner = make_planner("icf-rrtconnect", world, sc)
+    state = initial_state(world.model, sc.q_start)
+    plain = planner.plan_request(state)
+    assert plain.sensed is None and len(plain.obstacles) == len(sc.obstacles)
+    sensed = DepthSensor(sc.obstacles, cameras_from_names(["front"])).sensed(world, 0.0)
+    planner.sense(sensed)
+    request = planner.plan_request(state)
+    assert request.obstacles == () and request.sensed is not None
+    np.testing.assert_array_equal(request.sensed.values, np.asarray(sensed.distance.values))
+    assert planner.pool.world.distance is sensed.distance
+    planner.close()
+    # the agents' clearance: the map's distance at MuJoCo's sphere centres, minus the radii
+    params = make_params(world.model, world.obstacles.capacity, "cf-fixed")
+    _, trace = predict(params, state, sensed, 2)
+    kin = SphereValidity(sc.robot, ())
+    ref = map_distance_np(sensed.distance, kin.sphere_centres(np.asarray(sc.q_start))) - kin.radius
+    np.testing.assert_allclose(float(trace.clearance[0]), ref.min(), atol=1e-4)
