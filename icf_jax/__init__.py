@@ -22,7 +22,10 @@ from .robot.model import panda as panda
 from .robot.model import panda_mjmodel as panda_mjmodel
 from .robot.model import panda_path as panda_path
 from .robot.model import panda_source as panda_source
+from .robot.model import robot_source as robot_source
+from .robot.model import ur5e_source as ur5e_source
 from .robot.so3 import rotation_error as rotation_error
+from .robot.spheres import cover_spec as cover_spec
 from .runtime import configure_low_latency as configure_low_latency
 from .world.cloud import CloudTemplate as CloudTemplate
 from .world.cloud import PointCloud as PointCloud
@@ -49,6 +52,7 @@ from .world.primitives import ObstacleError as ObstacleError
 from .world.primitives import ObstacleSet as ObstacleSet
 from .world.primitives import obstacle_states as obstacle_states
 from .world.primitives import stack_obstacles as stack_obstacles
+from .world.retarget import for_robot as for_robot
 from .world.scenarios import SCENARIOS as SCENARIOS
 from .world.scenarios import Scenario as Scenario
 from .world.scenarios import load_scenario as load_scenario

@@ -209,7 +209,9 @@ def _run(args: argparse.Namespace) -> int:
         raise ValueError(f"unknown method {args.method!r}; expected one of {known}")
     if args.mode not in MODES:
         raise ValueError(f"unknown --mode {args.mode!r}; expected one of {MODES}")
-    scenario = resolve_scenario(args.scenario, urdf=args.urdf, request=args.request)
+    scenario = resolve_scenario(
+        args.scenario, urdf=args.urdf, request=args.request, robot=args.robot
+    )
     overrides = _parse_overrides(args.set)
     if args.goal is not None:
         scenario = _check_goal(scenario, args.goal)
@@ -316,7 +318,8 @@ def _viz(args: argparse.Namespace) -> int:
     from .world.scene_files import resolve_scenario
 
     _low_latency()
-    resolve_scenario(args.scenario)  # a bad name or file: one message before the server starts
+    # a bad name, file or robot: one message before the server starts
+    resolve_scenario(args.scenario, robot=args.robot)
     if args.method not in METHODS:
         raise ValueError(f"unknown method {args.method!r}; expected one of {sorted(METHODS)}")
     if args.record:
@@ -331,6 +334,7 @@ def _viz(args: argparse.Namespace) -> int:
         playing=not args.paused,
         urdf=args.urdf,
         cameras=tuple(args.cameras) if args.sensor == "camera" else (),
+        robot=args.robot,
     )
     print(f"icf viz: http://{args.host}:{viewer.port} ({args.scenario}, {args.method})", flush=True)
     if args.record:
@@ -511,6 +515,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--urdf", help="show this URDF's visual meshes (same arm), e.g. .../panda_mbm/panda.urdf"
     )
     for p in (run, viz):
+        p.add_argument(
+            "--robot",
+            help="an embedded robot to pose the scenario for: panda or ur5e (start and goal "
+            "configurations by IK from the scenario's poses; default: the scenario's robot)",
+        )
         p.add_argument(
             "--sensor",
             choices=("primitives", "camera"),

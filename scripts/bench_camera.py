@@ -33,10 +33,23 @@ def one(scene: str, method: str, seed: int, sensor: str, out: Path) -> dict:
         return {"scene": scene, "method": method, "seed": seed, "sensor": sensor,
                 "error": proc.stderr.strip().splitlines()[-1:]}  # fmt: skip
     res = json.loads((folder / "result.json").read_text())
-    return {"scene": scene, "method": method, "seed": seed, "sensor": sensor,
+    return {"scene": scene, "method": method, "seed": seed, "sensor": sensor, "map": _map(sensor),
             "success": res["success"], "reason": res["reason"], "duration": res["duration"],
             "min_clearance": res["min_clearance"],
             "wall_s": time.perf_counter() - t0}  # fmt: skip
+
+
+def _map(sensor: str) -> str:
+    """What the planner and the agents' clearance cost read: the camera frames' distance map, or
+    the primitives (full knowledge; also camera runs recorded before 2026-12-19, which sensed
+    only the forces' cloud through the cameras)."""
+    return "sensed" if sensor == "camera" else "primitives"
+
+
+def _column(r: dict) -> str:
+    if r["sensor"] != "camera":
+        return r["sensor"]
+    return "camera" if r.get("map") == "sensed" else "camera, known map"
 
 
 def main() -> None:
@@ -56,9 +69,11 @@ def main() -> None:
     if log.exists():
         for line in log.read_text().splitlines():
             r = json.loads(line)
-            done.add((r["scene"], r["method"], r["seed"], r["sensor"]))
+            done.add((r["scene"], r["method"], r["seed"], _column(r)))
     jobs = [(s, args.method, k, sensor) for s in args.scenes for sensor in args.sensors
-            for k in range(args.seeds) if (s, args.method, k, sensor) not in done]  # fmt: skip
+            for k in range(args.seeds) if (s, args.method, k, _column({"sensor": sensor,
+                                                                    "map": _map(sensor)}))
+            not in done]  # fmt: skip
     with ThreadPoolExecutor(args.jobs) as pool, log.open("a") as f:
         # recorded as each run ends, so an interrupted sweep keeps every finished run
         for fut in as_completed([pool.submit(one, *j, out) for j in jobs]):
@@ -67,7 +82,9 @@ def main() -> None:
             f.flush()
             print(r, flush=True)
     rows = [json.loads(x) for x in log.read_text().splitlines()]
-    body = table(rows, args.scenes, args.sensors, args.method)
+    columns = [c for c in ("camera", "camera, known map", "primitives")
+               if any(_column(r) == c for r in rows)]  # fmt: skip
+    body = table(rows, args.scenes, columns, args.method)
     print("\n" + body)
     if args.report:
         head = _HEAD.format(log=log, seeds=args.seeds - 1, scenes=", ".join(args.scenes))
@@ -79,21 +96,25 @@ _HEAD = """### Depth cameras against full knowledge (`scripts/bench_camera.py`)
 ICF on what two depth cameras (`front`, `left`) see (`icf run SCENARIO --sensor camera`) beside
 the same runs with full knowledge of the surfaces (`--sensor primitives`) in {scenes}; seeds from
 0 up to {seeds} (each success cell counts the runs that ran), lockstep; clearance = the smallest
-robot-obstacle distance of a run as MuJoCo judges the true geometry. Runs: `{log}`.
+robot-obstacle distance of a run as MuJoCo judges the true geometry. `camera`: forces, plans and
+the agents' clearance cost from the cameras alone (the frames' cloud and distance map);
+`camera, known map`: the earlier runs (2026-12-15) whose plans and clearance cost read the
+primitives. Runs: `{log}`.
 
 """
 
 
-def table(rows: list[dict], scenes: list[str], sensors: list[str], method: str) -> str:
-    """Markdown: successes per scenario and sensor, with the runs' smallest and median clearance."""
+def table(rows: list[dict], scenes: list[str], columns: list[str], method: str) -> str:
+    """Markdown: successes per scenario and column (:func:`_column`), with the runs' smallest and
+    median clearance."""
     head = "| scenario | " + " | ".join(
-        f"{s}: success | {s}: clearance min / median [mm]" for s in sensors
+        f"{s}: success | {s}: clearance min / median [mm]" for s in columns
     )
-    lines = [head + " |", "|---|" + "---:|---:|" * len(sensors)]
+    lines = [head + " |", "|---|" + "---:|---:|" * len(columns)]
     for scene in scenes:
         cells = []
-        for sensor in sensors:
-            rs = [r for r in rows if r["scene"] == scene and r["sensor"] == sensor
+        for column in columns:
+            rs = [r for r in rows if r["scene"] == scene and _column(r) == column
                   and r["method"] == method and "success" in r]  # fmt: skip
             c = sorted(1e3 * r["min_clearance"] for r in rs if r.get("min_clearance") is not None)
             clear = f"{c[0]:.1f} / {statistics.median(c):.1f}" if c else "-"

@@ -73,6 +73,11 @@ def urdf_mj() -> mujoco.MjModel:
     return ij.load_mjmodel(PANDA_URDF, sites=URDF_SITES)
 
 
+@pytest.fixture(scope="session")
+def ur5e_mj() -> mujoco.MjModel:
+    return ij.ur5e_source().mjmodel()
+
+
 def run_icf(*args: str, timeout: float = 600) -> subprocess.CompletedProcess[str]:
     """Run the installed ``icf`` command (or ``python -m icf_jax.cli``) as a user would."""
     exe = shutil.which("icf")

@@ -84,7 +84,7 @@ def _mujoco_reference(mj: mujoco.MjModel, qs: np.ndarray) -> dict[str, np.ndarra
     return {k: np.array(v) for k, v in out.items()}
 
 
-@pytest.fixture(scope="module", params=["panda_mj", "urdf_mj"])
+@pytest.fixture(scope="module", params=["panda_mj", "urdf_mj", "ur5e_mj"])
 def mj_and_reference(request):
     mj = request.getfixturevalue(request.param)
     model = ij.RobotModel.from_mjmodel(mj, dtype=jnp.float64)
@@ -138,8 +138,9 @@ def _rotation_rate(rot_plus, rot_minus, rot, h):
     return np.array([w[2, 1] - w[1, 2], w[0, 2] - w[2, 0], w[1, 0] - w[0, 1]]) / 2
 
 
-def test_jacobians_match_finite_differences():
-    model = ij.panda(dtype=jnp.float64)
+@pytest.mark.parametrize("robot", ["panda", "ur5e"])
+def test_jacobians_match_finite_differences(robot):
+    model = ij.robot_source(robot).model(dtype=jnp.float64)
     fk = jax.jit(ij.forward_kinematics)
     h = 1e-6
     for q in random_configs(model, 5, seed=3):

@@ -329,12 +329,37 @@ class RobotSource:
 
     path: str
     sites: tuple[tuple[str, tuple[str, tuple[float, float, float]]], ...] = ()
+    # collision spheres generated from the file's other collision geoms at this tolerance [m]
+    # (robot.spheres.cover_spec), for files written without spheres; None: the file's spheres
+    cover: float | None = None
+    home: tuple[float, ...] = ()  # a rest configuration [rad], the IK seed; () = all zeros
+
+    def home_q(self, num_joints: int) -> np.ndarray:
+        """``home`` as an array of ``num_joints`` [rad] (zeros when not given)."""
+        if not self.home:
+            return np.zeros(num_joints)
+        if len(self.home) != num_joints:
+            raise RobotModelError(
+                f"home {list(self.home)} has {len(self.home)} values; the robot has "
+                f"{num_joints} joints"
+            )
+        return np.asarray(self.home, dtype=np.float64)
 
     def mjspec(self) -> mujoco.MjSpec:
-        return load_mjspec(self.path, sites=dict(self.sites))
+        spec = load_mjspec(self.path, sites=dict(self.sites))
+        if self.cover is not None:
+            from .spheres import cover_spec
+
+            cover_spec(spec, self.cover)
+        return spec
 
     def mjmodel(self) -> mujoco.MjModel:
-        return load_mjmodel(self.path, sites=dict(self.sites))
+        if self.cover is None:
+            return load_mjmodel(self.path, sites=dict(self.sites))
+        try:
+            return self.mjspec().compile()
+        except ValueError as err:
+            raise RobotModelError(f"cannot compile robot model {self.path!r}: {err}") from None
 
     def model(self, dtype: jnp.dtype | type = jnp.float32) -> RobotModel:
         return RobotModel.from_mjmodel(self.mjmodel(), dtype=dtype)
@@ -357,12 +382,35 @@ MBM_PANDA_SITES: tuple[tuple[str, tuple[str, tuple[float, float, float]]], ...] 
 
 def mbm_panda(urdf_path: str | os.PathLike[str]) -> RobotSource:
     """The MotionBenchMaker Panda (a spherized URDF) with the icf_jax sites added."""
-    return RobotSource(os.fspath(urdf_path), MBM_PANDA_SITES)
+    return RobotSource(os.fspath(urdf_path), MBM_PANDA_SITES, home=_PANDA_HOME)
 
 
 def panda_source() -> RobotSource:
     """The embedded Franka Panda as a :class:`RobotSource`."""
-    return RobotSource(panda_path())
+    return RobotSource(panda_path(), home=_PANDA_HOME)
+
+
+# The UR5e's rest configuration [rad]: the base turned to face +x (where the scenarios put
+# their goals), elbow up, the tool pointing down; and its sphere-cover tolerance [m]
+UR5E_HOME = (np.pi, -np.pi / 2, np.pi / 2, -np.pi / 2, -np.pi / 2, 0.0)
+UR5E_COVER = 0.01
+
+
+def ur5e_source() -> RobotSource:
+    """The embedded UR5e (docs/robot.md) as a :class:`RobotSource`; its collision spheres are
+    generated from its capsules at load time (``cover``)."""
+    path = str(resources.files("icf_jax.robot") / "assets" / "ur5e.xml")
+    return RobotSource(path, cover=UR5E_COVER, home=UR5E_HOME)
+
+
+ROBOTS = {"panda": panda_source, "ur5e": ur5e_source}
+
+
+def robot_source(name: str) -> RobotSource:
+    """A named embedded robot (``ROBOTS``); a one-line error naming the choices otherwise."""
+    if name not in ROBOTS:
+        raise RobotModelError(f"unknown robot {name!r}; expected one of {sorted(ROBOTS)}")
+    return ROBOTS[name]()
 
 
 def panda_path() -> str:
@@ -380,5 +428,6 @@ def panda(dtype: jnp.dtype | type = jnp.float32) -> RobotModel:
     return RobotModel.from_mjmodel(panda_mjmodel(), dtype=dtype)
 
 
-PANDA_HOME = np.array([0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4])
+_PANDA_HOME = (0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4)
+PANDA_HOME = np.array(_PANDA_HOME)
 """Franka's "ready" configuration [rad]."""

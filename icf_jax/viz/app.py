@@ -51,7 +51,9 @@ class Viewer:
         repeat: bool = False,
         urdf: str | Path | None = None,
         cameras: tuple[str, ...] = (),
+        robot: str | None = None,
     ):
+        self.robot = robot  # an embedded robot's name to pose every scenario for (None: its own)
         # visual meshes of a URDF of the same arm (loaded once; yourdfpy + viser's URDF support)
         self.urdf = None if urdf is None else load_urdf_meshes(urdf)
         # depth cameras (presets) the controllers sense instead of the scene's surface samples
@@ -150,7 +152,7 @@ class Viewer:
             old = getattr(self, "run", None)
             if old is not None:
                 old.planner.close()
-            self.scenario = resolve_scenario(scenario)
+            self.scenario = resolve_scenario(scenario, robot=self.robot)
             self.world = build_world(self.scenario)
             overrides = {"k_cf": float(self.g_k_cf.value), "v_max": float(self.g_v_max.value)}
             pool = PoolConfig(capacity=int(self.g_agents.value))

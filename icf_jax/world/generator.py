@@ -16,13 +16,10 @@ For seed s, :func:`random_scenario` draws (with ``numpy.random.default_rng(s)``)
 
 from __future__ import annotations
 
-import functools
-
-import jax
 import numpy as np
 
-from ..robot.ik import solve_ik
-from ..robot.model import PANDA_HOME, RobotModel, RobotSource, panda_source
+from ..robot.ik import solve_near_home
+from ..robot.model import RobotSource, panda_source
 from ..world.mujoco_scene import Judge
 from .primitives import Motion, Obstacle
 from .scenarios import DOWN, Scenario, make_scenario
@@ -30,28 +27,6 @@ from .scenarios import DOWN, Scenario, make_scenario
 WORKSPACE_LOW = np.array([0.25, -0.55, 0.15])
 WORKSPACE_HIGH = np.array([0.7, 0.55, 0.7])
 CLEARANCE = 0.03  # m
-
-
-@functools.lru_cache(maxsize=4)
-def _ik_batch(robot: RobotSource) -> tuple[RobotModel, object]:
-    model = robot.model()
-    return model, jax.jit(jax.vmap(solve_ik, in_axes=(None, None, None, 0)))
-
-
-def _solve(robot: RobotSource, pos: np.ndarray, rot: np.ndarray, rng) -> np.ndarray | None:
-    model, batch = _ik_batch(robot)
-    seeds = PANDA_HOME + rng.normal(0.0, 0.5, size=(16, 7))
-    seeds[0] = PANDA_HOME
-    res = batch(model, pos.astype(np.float32), rot.astype(np.float32), seeds.astype(np.float32))  # type: ignore[operator]
-    ok = (np.asarray(res.position_error) < 1e-3) & (np.asarray(res.rotation_error) < 1e-2)
-    if not ok.any():
-        return None
-    # float32 IK may end a rounding error beyond a limit: a goal OMPL would reject as out of
-    # bounds (seen in 3 of 200 random scenarios); keep it 1 urad inside
-    lo = np.asarray(model.q_lower, np.float64) + 1e-6
-    hi = np.asarray(model.q_upper, np.float64) - 1e-6
-    q = np.clip(np.asarray(res.q, dtype=np.float64)[ok], lo, hi)
-    return q[np.argmin(np.abs(q - PANDA_HOME).sum(axis=1))]
 
 
 def _yaw(rng) -> np.ndarray:
@@ -110,8 +85,8 @@ def random_scenario(
         p_goal = rng.uniform(WORKSPACE_LOW, WORKSPACE_HIGH)
         if np.linalg.norm(p_goal - p_start) < 0.3:
             continue
-        q_start = _solve(robot, p_start, _yaw(rng), rng)
-        q_goal = _solve(robot, p_goal, _yaw(rng), rng)
+        q_start = solve_near_home(robot, p_start, _yaw(rng), rng)
+        q_goal = solve_near_home(robot, p_goal, _yaw(rng), rng)
         if q_start is None or q_goal is None:
             continue
         obstacles = []

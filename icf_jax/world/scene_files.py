@@ -26,10 +26,11 @@ from typing import Any
 import numpy as np
 import yaml
 
-from ..robot.model import mbm_panda, panda_source
+from ..robot.model import mbm_panda, panda_source, robot_source
 from .mbm import MBMError, default_mbm_urdf, load_mbm_problem
 from .mujoco_scene import check_endpoints
 from .primitives import Motion, Obstacle, ObstacleError
+from .retarget import for_robot
 from .scenarios import SCENARIOS, Scenario, load_scenario, make_scenario
 
 FORMAT = "icf-scenario/1"
@@ -42,20 +43,27 @@ class SceneFileError(ValueError):
 
 
 def resolve_scenario(
-    spec: str, urdf: str | os.PathLike[str] | None = None, request: str | None = None
+    spec: str,
+    urdf: str | os.PathLike[str] | None = None,
+    request: str | None = None,
+    robot: str | None = None,
 ) -> Scenario:
     """A named scenario (``SCENARIOS``) or one read from the YAML file ``spec``.
 
     ``urdf``/``request``: the robot URDF and request file of a MotionBenchMaker scene (found
-    beside the scene by default)."""
+    beside the scene by default). ``robot``: an embedded robot's name (``robot.model.ROBOTS``)
+    to pose the scenario for (:func:`~icf_jax.world.retarget.for_robot`)."""
     if spec in SCENARIOS:
-        return load_scenario(spec)
-    path = Path(spec)
-    if path.suffix not in (".yaml", ".yml"):
-        raise SceneFileError(
-            f"unknown scenario {spec!r}; expected one of {sorted(SCENARIOS)} or a .yaml scene file"
-        )
-    return load_scenario_file(path, urdf=urdf, request=request)
+        scenario = load_scenario(spec)
+    else:
+        path = Path(spec)
+        if path.suffix not in (".yaml", ".yml"):
+            raise SceneFileError(
+                f"unknown scenario {spec!r}; expected one of {sorted(SCENARIOS)} or a .yaml "
+                "scene file"
+            )
+        scenario = load_scenario_file(path, urdf=urdf, request=request)
+    return scenario if robot is None else for_robot(scenario, robot_source(robot))
 
 
 def load_scenario_file(
