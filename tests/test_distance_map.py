@@ -62,6 +62,33 @@ def test_plane_distance_is_exact_between_cells_and_jax_matches_numpy():
     assert np.all(np.isfinite(map_distance_np(dm, far)))
 
 
+def test_a_moving_cluster_is_a_sphere_moving_at_its_velocity():
+    """Moving points leave the grid and become their cluster's bounding sphere, moving at the
+    cluster's velocity: the distance at time t is to that sphere where it will be."""
+    rng = np.random.default_rng(2)
+    u = rng.normal(size=(300, 3))
+    ball = 0.1 + 0.05 * u / np.linalg.norm(u, axis=1, keepdims=True)  # a 5 cm ball at 0.1
+    wall = np.column_stack([np.full(100, -0.3), rng.uniform(-0.2, 0.2, (100, 2))])
+    points = np.concatenate([ball, wall])
+    vel = np.zeros_like(points)
+    vel[:300] = (0.0, 0.2, 0.0)
+    labels = np.r_[np.ones(300, int), np.zeros(100, int)]
+    dm = build_distance_map(points, ORIGIN, CELL, DIMS, velocities=vel, labels=labels,
+                            num_movers=3, t0=1.0, dtype=jnp.float64)  # fmt: skip
+    mean = ball.mean(axis=0)
+    radius = np.linalg.norm(ball - mean, axis=1).max()  # the sphere about the mean holding all
+    np.testing.assert_allclose(np.asarray(dm.mover_radius)[1], radius, atol=1e-12)
+    assert not np.isfinite(np.asarray(dm.mover_radius)[[0, 2]]).any()
+    x = np.array([[0.1, 0.3, 0.1], [0.3, 0.1, 0.1]])
+    for t in (1.0, 1.5, 2.0):
+        centre = mean + np.array([0.0, 0.2 * (t - 1.0), 0.0])
+        to_ball = np.linalg.norm(x - centre, axis=1) - radius
+        got = np.asarray(map_distance(dm, jnp.asarray(x), jnp.asarray(t)))
+        np.testing.assert_allclose(got, np.minimum(to_ball, map_distance_np(
+            dm.replace(mover_radius=jnp.full(3, -jnp.inf)), x)), atol=1e-9)  # fmt: skip
+    np.testing.assert_allclose(map_distance_np(dm, x), np.asarray(map_distance(dm, jnp.asarray(x))))
+
+
 def test_no_point_in_the_grid_is_far_everywhere():
     dm = build_distance_map(np.array([[9.0, 9.0, 9.0]]), ORIGIN, CELL, DIMS)
     assert float(np.min(np.asarray(dm.values))) > 1.0

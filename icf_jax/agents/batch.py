@@ -31,7 +31,10 @@ def snapshot_world(world: World, t: Float[Array, ""]) -> World:
         velocity=vel,
         motion_kind=jnp.full_like(world.obstacles.motion_kind, MOTIONS.index("constant")),
     )
-    return world.replace(obstacles=obs)
+    distance = world.distance
+    if distance is not None:  # its movers' time in agent time
+        distance = distance.replace(t0=distance.t0 - t)
+    return world.replace(obstacles=obs, distance=distance)
 
 
 class AgentTrace(PyTree):
@@ -58,7 +61,8 @@ def _record(state: RobotState, world: World) -> AgentTrace:
         sdf = scene_signed_distance(world.obstacles, positions, kin.sphere_pos)
         clearance = jnp.min(sdf - model.sphere_radius[:, None])
     else:  # a sensor's map: what the cameras saw, not the primitives
-        clearance = jnp.min(map_distance(world.distance, kin.sphere_pos) - model.sphere_radius)
+        d = map_distance(world.distance, kin.sphere_pos, state.t)
+        clearance = jnp.min(d - model.sphere_radius)
     points = jnp.concatenate([kin.ee_pos[None], kin.cp_pos])
     manip = jnp.sqrt(jnp.maximum(jnp.linalg.det(jac @ jac.T), 0.0))
     return AgentTrace(

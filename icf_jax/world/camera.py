@@ -253,7 +253,18 @@ class DepthSensor:
         if self._box is None:
             self._box = robot_map_box(world.model, self.map_cell)
         origin, dims = self._box
-        distance = build_distance_map(f.points, origin, self.map_cell, dims, dtype=dtype)
+        labels = np.asarray(cloud.obstacle_id)[: len(f.points)]
+        distance = build_distance_map(
+            f.points,
+            origin,
+            self.map_cell,
+            dims,
+            velocities=f.velocities if self.moving else None,
+            labels=labels,
+            num_movers=self.max_obstacles,
+            t0=t,
+            dtype=dtype,
+        )
         sensed = with_fixed_cloud(world, cloud, max_candidates=CANDIDATES)
         return sensed.replace(distance=distance)
 

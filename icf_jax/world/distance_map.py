@@ -1,21 +1,27 @@
-"""`DistanceMap`: what the robot knows of obstacles it sees only through cameras — a distance
-grid of the sensed cloud, shared by the global planner's validity check and the agents'
-clearance cost (so that, with a sensor, no part of the system reads the scene's primitives; the
-MuJoCo judge alone does).
+"""`DistanceMap`: what the robot knows of obstacles it sees only through cameras, shared by the
+global planner's validity check and the agents' clearance cost (so that, with a sensor, no part
+of the system reads the scene's primitives; the MuJoCo judge alone does).
 
-The sensed obstacles are the *occupied voxels*: the cells of a uniform grid (side ``cell`` [m])
-that hold at least one sensed point. ``values[c]`` is the distance [m] from cell c's centre to
-the nearest occupied cell, taken as the exact Euclidean distance between the two centres
-(SciPy's ``distance_transform_edt``) minus half a cell: the distance to that voxel's face along
-an axis, within 0.37 cell of the true voxel distance on a diagonal; an occupied cell holds
--cell/2. A query interpolates trilinearly between cell centres (:func:`map_distance`, jitted;
-:func:`map_distance_np`, its NumPy twin for the planner's worker) and clamps to the grid's
-border outside it. Space behind a seen surface counts as free: a body reaching it must first
-cross the surface's voxels, which every check at the planner's resolution sees (a collision
-sphere moves less than its diameter between two checks).
+- **Still points** (zero velocity) fill a uniform grid (side ``cell`` [m]): a cell holding at
+  least one point is *occupied*, its representative the mean of its points. ``values[c]`` is
+  the distance [m] from cell c's centre to the representative of the occupied cell nearest to
+  it (SciPy's exact ``distance_transform_edt`` finds that cell): within a cell's size of the
+  distance to the nearest point, exact for a plane. A query interpolates trilinearly between
+  cell centres and clamps to the grid's border outside it.
+- **Moving points** (a cluster with a velocity) are kept out of the grid: each cluster becomes a
+  *mover*, the sphere about its mean point that holds all its points, moving on at the
+  cluster's mean velocity, so an agent's prediction sees it where it will be (as the agents see
+  primitives move on at constant velocity).
+
+:func:`map_distance` (jitted, at any time) and :func:`map_distance_np` (NumPy, at the frame's
+time: the planner's snapshot) give the nearer of the two. Space behind a seen surface counts as
+free, as in MoveIt's occupancy maps: a body reaching it must first cross the surface, which
+every check at the planner's resolution sees (a collision sphere moves less than its diameter
+between two checks); what no camera sees is not there.
 
 One grid per robot (:func:`robot_map_box`: a cube around the base that holds every point the
-robot can reach), so every frame's map has the same shape and nothing recompiles.
+robot can reach) and one mover per obstacle id, so every frame's map has the same shapes and
+nothing recompiles.
 """
 
 from __future__ import annotations
@@ -37,10 +43,16 @@ MAP_CELL = 0.03
 
 
 class DistanceMap(PyTree):
-    """Distances [m] at cell centres; cell (i, j, k) has its centre at
-    ``origin + (i + 0.5, j + 0.5, k + 0.5) * cell``."""
+    """Distances [m] at cell centres of the still points (cell (i, j, k) has its centre at
+    ``origin + (i + 0.5, j + 0.5, k + 0.5) * cell``), and the moving clusters as spheres moving
+    at constant velocity: at time t a mover is the ball of ``mover_radius`` about
+    ``mover_pos + mover_vel (t - t0)`` (padding: radius -inf)."""
 
     values: Float[Array, "nx ny nz"]
+    mover_pos: Float[Array, "k 3"]  # [m] at t0
+    mover_vel: Float[Array, "k 3"]  # [m/s]
+    mover_radius: Float[Array, " k"]  # [m]
+    t0: Float[Array, ""]  # [s] the frame's time
     origin: tuple[float, float, float] = static()
     cell: float = static()
 
@@ -63,17 +75,51 @@ def build_distance_map(
     origin: tuple[float, float, float],
     cell: float,
     dims: tuple[int, int, int],
+    *,
+    velocities: Float[np.ndarray, "m 3"] | None = None,
+    labels: np.ndarray | None = None,
+    num_movers: int = 0,
+    t0: float = 0.0,
     dtype=jnp.float32,
 ) -> DistanceMap:
-    """The map of ``points`` [m] (world frame; those outside the grid are ignored): see the
-    module docstring. With no point inside, every value is the grid's diagonal (nothing near)."""
+    """The map of ``points`` [m] (world frame; those outside the grid are ignored) at time
+    ``t0`` [s]: see the module docstring. Points with a nonzero velocity are left out of the grid
+    and become movers, one per cluster ``labels`` (< ``num_movers``): the sphere about the
+    cluster's mean point that holds all its points, at the cluster's mean velocity. With no still
+    point inside the grid, every grid value is the grid's diagonal (nothing near)."""
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    o = np.asarray(origin, dtype=np.float64)
+    moving = np.zeros(len(pts), dtype=bool)
+    if velocities is not None:
+        moving = np.linalg.norm(np.asarray(velocities, dtype=np.float64), axis=1) > 1e-9
+    m_pos, m_vel = np.full((num_movers, 3), 1e3), np.zeros((num_movers, 3))
+    m_rad = np.full(num_movers, -np.inf)
+    if moving.any():
+        if labels is None or num_movers < 1:
+            raise ValueError("moving points need cluster labels and num_movers >= 1")
+        lab = np.minimum(np.asarray(labels, dtype=np.int64), num_movers - 1)
+        vel = np.asarray(velocities, dtype=np.float64)
+        for k in np.unique(lab[moving]):
+            sel = moving & (lab == k)
+            centre = pts[sel].mean(axis=0)
+            m_pos[k], m_vel[k] = centre, vel[sel].mean(axis=0)
+            m_rad[k] = np.linalg.norm(pts[sel] - centre, axis=1).max()
+    values = _grid_values(pts[~moving], np.asarray(origin, dtype=np.float64), cell, dims)
+    return DistanceMap(
+        values=jnp.asarray(values, dtype),
+        mover_pos=jnp.asarray(m_pos, dtype),
+        mover_vel=jnp.asarray(m_vel, dtype),
+        mover_radius=jnp.asarray(m_rad, dtype),
+        t0=jnp.asarray(t0, dtype),
+        origin=origin,
+        cell=float(cell),
+    )
+
+
+def _grid_values(pts: np.ndarray, o: np.ndarray, cell: float, dims) -> np.ndarray:
     idx = np.floor((pts - o) / cell).astype(np.int64)
     inside = np.all((idx >= 0) & (idx < np.asarray(dims)), axis=1)
     if not inside.any():
-        values = np.full(dims, cell * math.sqrt(sum(d * d for d in dims)))
-        return DistanceMap(values=jnp.asarray(values, dtype), origin=origin, cell=float(cell))
+        return np.full(dims, cell * math.sqrt(sum(d * d for d in dims)))
     flat = np.ravel_multi_index(tuple(idx[inside].T), dims)
     # each occupied cell's representative: the mean of its points
     count = np.bincount(flat, minlength=math.prod(dims)).astype(np.float64)
@@ -87,8 +133,7 @@ def build_distance_map(
     nearest_flat = np.ravel_multi_index(tuple(nearest), dims).reshape(-1)
     centres = [o[a] + (np.arange(dims[a]) + 0.5) * cell for a in range(3)]
     grid = np.stack(np.meshgrid(*centres, indexing="ij"), axis=-1).reshape(-1, 3)
-    values = np.linalg.norm(grid - rep[nearest_flat], axis=-1).reshape(dims)
-    return DistanceMap(values=jnp.asarray(values, dtype), origin=origin, cell=float(cell))
+    return np.linalg.norm(grid - rep[nearest_flat], axis=-1).reshape(dims)
 
 
 def _corners(values_shape, origin, cell, x, xp):
@@ -100,8 +145,21 @@ def _corners(values_shape, origin, cell, x, xp):
     return i0, f
 
 
-def map_distance(dm: DistanceMap, x: Float[Array, "m 3"]) -> Float[Array, " m"]:
-    """Trilinear distance [m] of the map at points ``x`` [m] (clamped to the grid's border)."""
+def map_distance(
+    dm: DistanceMap, x: Float[Array, "m 3"], t: Float[Array, ""] | None = None
+) -> Float[Array, " m"]:
+    """Distance [m] of points ``x`` [m] to the map at time ``t`` [s] (default: the frame's): the
+    grid's trilinear value (clamped to its border), or a mover's, whichever is nearer."""
+    grid = _trilinear(dm, x)
+    if dm.mover_radius.shape[0] == 0:
+        return grid
+    dt = jnp.zeros((), x.dtype) if t is None else t - dm.t0
+    centres = dm.mover_pos + dt * dm.mover_vel
+    d = jnp.linalg.norm(x[:, None, :] - centres[None], axis=-1) - dm.mover_radius[None]
+    return jnp.minimum(grid, jnp.min(d, axis=1))
+
+
+def _trilinear(dm: DistanceMap, x: Float[Array, "m 3"]) -> Float[Array, " m"]:
     v = dm.values
     i0, f = _corners(v.shape, dm.origin, dm.cell, x, jnp)
     out = jnp.zeros(x.shape[0], v.dtype)
@@ -114,7 +172,8 @@ def map_distance(dm: DistanceMap, x: Float[Array, "m 3"]) -> Float[Array, " m"]:
 
 
 def map_distance_np(dm: DistanceMap, x: Float[np.ndarray, "m 3"]) -> Float[np.ndarray, " m"]:
-    """:func:`map_distance` in NumPy (float64), for host code such as the planner's validity. A
+    """:func:`map_distance` at the frame's time in NumPy (float64), for host code such as the
+    planner's validity (a snapshot, movers where the frame saw them). A
     validity check queries ~60 points, so per-call overhead is its cost: the weights of the 8
     corners as one outer product and the corners as one gather through flat indices."""
     v = np.asarray(dm.values, dtype=np.float64)
@@ -128,4 +187,12 @@ def map_distance_np(dm: DistanceMap, x: Float[np.ndarray, "m 3"]) -> Float[np.nd
     base = i0 @ np.array([s0, s1, 1.0])
     offsets = np.array([a * s0 + b * s1 + c for a in (0, 1) for b in (0, 1) for c in (0, 1)])
     corners = v.reshape(-1)[base.astype(np.int64)[:, None] + offsets]  # (m, 8)
-    return np.einsum("mc,mc->m", w, corners)
+    grid = np.einsum("mc,mc->m", w, corners)
+    radius = np.asarray(dm.mover_radius, dtype=np.float64)
+    if not np.isfinite(radius).any():
+        return grid
+    live = np.isfinite(radius)
+    centres = np.asarray(dm.mover_pos, dtype=np.float64)[live]
+    xs = np.asarray(x, dtype=np.float64).reshape(-1, 3)
+    d = np.linalg.norm(xs[:, None] - centres[None], axis=-1) - radius[live][None]
+    return np.minimum(grid, d.min(axis=1))
