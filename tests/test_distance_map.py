@@ -14,6 +14,7 @@ from icf_jax.global_planning.validity import MapValidity, SphereValidity
 from icf_jax.world.cloud import cloud_at, sample_surface
 from icf_jax.world.distance_map import (
     MAP_CELL,
+    Rays,
     build_distance_map,
     map_distance,
     map_distance_np,
@@ -63,10 +64,12 @@ def test_plane_distance_is_exact_between_cells_and_jax_matches_numpy():
 
 
 def test_a_moving_cluster_is_a_sphere_moving_at_its_velocity():
-    """Moving points leave the grid and become their cluster's bounding sphere, moving at the
-    cluster's velocity: the distance at time t is to that sphere where it will be."""
+    """Moving points leave the grid and become their cluster's sphere (fitted through the points
+    seen: here the camera-facing half of a 5 cm ball), moving at the cluster's velocity: the
+    distance at time t is to that sphere where it will be."""
     rng = np.random.default_rng(2)
     u = rng.normal(size=(300, 3))
+    u[:, 0] = -np.abs(u[:, 0])  # the half facing -x
     ball = 0.1 + 0.05 * u / np.linalg.norm(u, axis=1, keepdims=True)  # a 5 cm ball at 0.1
     wall = np.column_stack([np.full(100, -0.3), rng.uniform(-0.2, 0.2, (100, 2))])
     points = np.concatenate([ball, wall])
@@ -75,9 +78,9 @@ def test_a_moving_cluster_is_a_sphere_moving_at_its_velocity():
     labels = np.r_[np.ones(300, int), np.zeros(100, int)]
     dm = build_distance_map(points, ORIGIN, CELL, DIMS, velocities=vel, labels=labels,
                             num_movers=3, t0=1.0, dtype=jnp.float64)  # fmt: skip
-    mean = ball.mean(axis=0)
-    radius = np.linalg.norm(ball - mean, axis=1).max()  # the sphere about the mean holding all
-    np.testing.assert_allclose(np.asarray(dm.mover_radius)[1], radius, atol=1e-12)
+    mean, radius = np.full(3, 0.1), 0.05  # the fit recovers the ball, not the half's mean
+    np.testing.assert_allclose(np.asarray(dm.mover_pos)[1], mean, atol=1e-9)
+    np.testing.assert_allclose(np.asarray(dm.mover_radius)[1], radius, atol=1e-9)
     assert not np.isfinite(np.asarray(dm.mover_radius)[[0, 2]]).any()
     x = np.array([[0.1, 0.3, 0.1], [0.3, 0.1, 0.1]])
     for t in (1.0, 1.5, 2.0):
@@ -87,6 +90,31 @@ def test_a_moving_cluster_is_a_sphere_moving_at_its_velocity():
         np.testing.assert_allclose(got, np.minimum(to_ball, map_distance_np(
             dm.replace(mover_radius=jnp.full(3, -jnp.inf)), x)), atol=1e-9)  # fmt: skip
     np.testing.assert_allclose(map_distance_np(dm, x), np.asarray(map_distance(dm, jnp.asarray(x))))
+
+
+def test_shadows_fill_what_a_surface_hides_unless_a_ray_saw_through():
+    """A plane x = 0 seen from x = -1: cells up to the shadow depth behind it are occupied (the
+    map is ~0 there, the plane-only map says 0.2 m), and a ray that passed through one frees it."""
+    g = np.linspace(-0.2, 0.2, 41)
+    yz = np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2)
+    points = np.column_stack([np.zeros(len(yz)), yz])
+    eye = np.tile([-1.0, 0.0, 0.0], (len(points), 1))
+    none = np.zeros((0, 3))
+    rays = Rays(eye, none, none, np.zeros(0))
+    behind = np.array([[0.2, 0.0, 0.0]])
+    plain = build_distance_map(points, ORIGIN, CELL, DIMS, dtype=jnp.float64)
+    shaded = build_distance_map(points, ORIGIN, CELL, DIMS, rays=rays, shadow=0.3,
+                                dtype=jnp.float64)  # fmt: skip
+    assert map_distance_np(plain, behind)[0] > 0.19
+    assert map_distance_np(shaded, behind)[0] < 0.03
+    # in front of the plane nothing changes: the rays passed there
+    front = np.array([[-0.2, 0.05, -0.05]])
+    np.testing.assert_allclose(map_distance_np(shaded, front), map_distance_np(plain, front))
+    # a ray from above that passed through (0.21, 0.01, 0) and hit nothing frees its cells
+    down = Rays(eye, np.array([[0.21, 0.01, 0.45]]), np.array([[0.0, 0.0, -1.0]]), np.array([0.9]))
+    seen = build_distance_map(points, ORIGIN, CELL, DIMS, rays=down, shadow=0.3,
+                              dtype=jnp.float64)  # fmt: skip
+    assert np.asarray(seen.values)[14, 10, 10] > 0.02  # the cell it crossed, now free
 
 
 def test_no_point_in_the_grid_is_far_everywhere():

@@ -41,7 +41,7 @@ import mujoco
 import numpy as np
 
 from .cloud import PointCloud, cloud_from_points, empty_cloud
-from .distance_map import MAP_CELL, build_distance_map, robot_map_box
+from .distance_map import MAP_CELL, Rays, build_distance_map, robot_map_box
 from .mujoco_scene import obstacle_spec
 from .primitives import Obstacle, ObstacleError
 from .scene import World, with_fixed_cloud
@@ -146,6 +146,8 @@ class Frame:
     obstacle: np.ndarray  # (n,) index of the obstacle each ray hit (ground truth, for tests)
     true_normals: np.ndarray  # (n, 3) MuJoCo's surface normals at the noise-free hits (tests)
     velocities: np.ndarray  # (n, 3) [m/s], the hit obstacle's at t
+    misses: np.ndarray | None = None  # (k, 3) unit directions of the rays that hit nothing
+    miss_camera: np.ndarray | None = None  # (k,) their cameras
 
 
 class DepthSensor:
@@ -194,7 +196,7 @@ class DepthSensor:
         for i, ob in enumerate(self.obstacles):
             self.data.mocap_pos[self._mocap[i]] = ob.position_at(t)
         mujoco.mj_kinematics(self.mj, self.data)
-        pts, cams, obs, nrm = [], [], [], []
+        pts, cams, obs, nrm, miss, miss_cam = [], [], [], [], [], []
         for c, (cam, rays) in enumerate(zip(self.cameras, self._rays, strict=True)):
             n = len(rays)
             geom = np.zeros(n, np.int32)
@@ -211,6 +213,8 @@ class DepthSensor:
             cams.append(np.full(int(hit.sum()), c))
             obs.append(self._geom_obstacle[geom[hit]])
             nrm.append(normal[hit])
+            miss.append(rays[~hit])
+            miss_cam.append(np.full(int((~hit).sum()), c))
         obstacle = np.concatenate(obs)
         vel = np.zeros((len(obstacle), 3))
         if self.moving:
@@ -219,7 +223,8 @@ class DepthSensor:
                           for ob in self.obstacles])  # fmt: skip
             vel = v[obstacle] if len(obstacle) else vel
         return Frame(t, np.concatenate(pts), np.concatenate(cams), obstacle,
-                     np.concatenate(nrm), vel)  # fmt: skip
+                     np.concatenate(nrm), vel, np.concatenate(miss),
+                     np.concatenate(miss_cam))  # fmt: skip
 
     def cloud(self, t: float, dtype=jnp.float32) -> PointCloud:
         """The segmented cloud of the frame at ``t``: estimated normals, associated cluster ids,
@@ -263,10 +268,18 @@ class DepthSensor:
             labels=labels,
             num_movers=self.max_obstacles,
             t0=t,
+            rays=self._rays_of(f),
             dtype=dtype,
         )
         sensed = with_fixed_cloud(world, cloud, max_candidates=CANDIDATES)
         return sensed.replace(distance=distance)
+
+    def _rays_of(self, f: Frame) -> Rays:
+        """Where ``f``'s points were seen from and its rays that hit nothing (map shadows)."""
+        pos = np.asarray([c.pos for c in self.cameras], dtype=np.float64)
+        reach = np.asarray([c.max_range for c in self.cameras], dtype=np.float64)
+        assert f.misses is not None and f.miss_camera is not None
+        return Rays(pos[f.camera], pos[f.miss_camera], f.misses, reach[f.miss_camera])
 
     def _associate(self, points: np.ndarray, clusters: np.ndarray) -> np.ndarray:
         """Cluster labels renamed after the previous frame's: each cluster takes the label of

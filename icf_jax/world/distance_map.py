@@ -9,9 +9,10 @@ of the system reads the scene's primitives; the MuJoCo judge alone does).
   distance to the nearest point, exact for a plane. A query interpolates trilinearly between
   cell centres and clamps to the grid's border outside it.
 - **Moving points** (a cluster with a velocity) are kept out of the grid: each cluster becomes a
-  *mover*, the sphere about its mean point that holds all its points, moving on at the
-  cluster's mean velocity, so an agent's prediction sees it where it will be (as the agents see
-  primitives move on at constant velocity).
+  *mover*, the sphere about its centre (the least-squares sphere through its points: a camera
+  sees one side of a body) that holds all its points, moving on at the cluster's mean velocity,
+  so an agent's prediction sees it where it will be (as the agents see primitives move on at
+  constant velocity).
 
 :func:`map_distance` (jitted, at any time) and :func:`map_distance_np` (NumPy, at the frame's
 time: the planner's snapshot) give the nearer of the two. Space behind a seen surface counts as
@@ -27,6 +28,7 @@ nothing recompiles.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
@@ -40,6 +42,10 @@ from .neighbours import reach_bound
 # m: about a camera's point spacing (1-3 cm at 0.5-1.5 m for 64 x 48 px over 58 deg); the
 # Panda's grid is then 99**3 cells, one map in 0.16 s on 2 CPU cores (0.30 s at 2.5 cm)
 MAP_CELL = 0.03
+# m behind a seen surface, along the camera's ray, that counts as occupied where no ray passed:
+# at least the size of the paper-scale scenes' objects seen from one side (a 30 cm ball, a
+# 16 cm deep box)
+SHADOW = 0.3
 
 
 class DistanceMap(PyTree):
@@ -80,19 +86,29 @@ def build_distance_map(
     labels: np.ndarray | None = None,
     num_movers: int = 0,
     t0: float = 0.0,
+    rays: Rays | None = None,
+    shadow: float = SHADOW,
     dtype=jnp.float32,
 ) -> DistanceMap:
     """The map of ``points`` [m] (world frame; those outside the grid are ignored) at time
     ``t0`` [s]: see the module docstring. Points with a nonzero velocity are left out of the grid
     and become movers, one per cluster ``labels`` (< ``num_movers``): the sphere about the
     cluster's mean point that holds all its points, at the cluster's mean velocity. With no still
-    point inside the grid, every grid value is the grid's diagonal (nothing near)."""
+    point inside the grid, every grid value is the grid's diagonal (nothing near).
+
+    ``rays``: where the points were seen from, for the shadows (module docstring): the grid
+    cells up to ``shadow`` [m] behind each still hit along its ray are occupied too, unless a
+    ray passed through them."""
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     moving = np.zeros(len(pts), dtype=bool)
     if velocities is not None:
         moving = np.linalg.norm(np.asarray(velocities, dtype=np.float64), axis=1) > 1e-9
     m_pos, m_vel = np.full((num_movers, 3), 1e3), np.zeros((num_movers, 3))
     m_rad = np.full(num_movers, -np.inf)
+    o = np.asarray(origin, dtype=np.float64)
+    behind, hidden = np.zeros((len(pts), 0, 3)), np.zeros((len(pts), 0), dtype=bool)
+    if rays is not None and shadow > 0:
+        behind, hidden = _shadow_samples(rays, pts, o, cell, dims, shadow)
     if moving.any():
         if labels is None or num_movers < 1:
             raise ValueError("moving points need cluster labels and num_movers >= 1")
@@ -100,10 +116,12 @@ def build_distance_map(
         vel = np.asarray(velocities, dtype=np.float64)
         for k in np.unique(lab[moving]):
             sel = moving & (lab == k)
-            centre = pts[sel].mean(axis=0)
+            centre = _centre(pts[sel])
             m_pos[k], m_vel[k] = centre, vel[sel].mean(axis=0)
             m_rad[k] = np.linalg.norm(pts[sel] - centre, axis=1).max()
-    values = _grid_values(pts[~moving], np.asarray(origin, dtype=np.float64), cell, dims)
+    still = ~moving
+    extra = np.unique(_cells(behind[still][hidden[still]], o, cell, dims))
+    values = _grid_values(pts[still], o, cell, dims, extra)
     return DistanceMap(
         values=jnp.asarray(values, dtype),
         mover_pos=jnp.asarray(m_pos, dtype),
@@ -115,12 +133,82 @@ def build_distance_map(
     )
 
 
-def _grid_values(pts: np.ndarray, o: np.ndarray, cell: float, dims) -> np.ndarray:
-    idx = np.floor((pts - o) / cell).astype(np.int64)
+class Rays(NamedTuple):
+    """Where a frame's points were seen from: each point's camera position, and the rays that
+    hit nothing (origin, unit direction, length = the camera's range) [m]."""
+
+    point_origin: Float[np.ndarray, "m 3"]
+    miss_origin: Float[np.ndarray, "k 3"]
+    miss_direction: Float[np.ndarray, "k 3"]
+    miss_length: Float[np.ndarray, " k"]
+
+
+def _inside(x: np.ndarray, o: np.ndarray, cell: float, dims) -> tuple[np.ndarray, np.ndarray]:
+    """Which points ``x`` lie in the grid, and the flat indices of their cells."""
+    idx = np.floor((x - o) / cell).astype(np.int64)
     inside = np.all((idx >= 0) & (idx < np.asarray(dims)), axis=1)
-    if not inside.any():
+    return inside, np.ravel_multi_index(tuple(idx[inside].T), dims)
+
+
+def _cells(x: np.ndarray, o: np.ndarray, cell: float, dims) -> np.ndarray:
+    """Flat indices of the grid cells holding the points ``x`` (those inside the grid)."""
+    return _inside(x, o, cell, dims)[1]
+
+
+def _along(origin, direction, start, stop, step) -> np.ndarray:
+    """Samples ``step`` apart along each ray from ``start`` to ``stop`` [m] (rows may differ in
+    length; the padding samples repeat the ray's last one)."""
+    n = max(1, int(np.ceil(np.max(stop - start, initial=0.0) / step)) + 1)
+    s = start[:, None] + step * np.arange(n)[None]
+    s = np.minimum(s, np.maximum(stop, start)[:, None])
+    return (origin[:, None] + s[..., None] * direction[:, None]).reshape(-1, 3)
+
+
+def _centre(pts: np.ndarray) -> np.ndarray:
+    """A moving cluster's centre [m]: the least-squares sphere through its points (a camera sees
+    one side of a body, whose mean point lies toward the camera; the fitted centre lies inside,
+    exact for a ball), or the mean point where the fit is degenerate (a flat patch: a centre
+    farther from the mean than the cluster is wide)."""
+    mean = pts.mean(axis=0)
+    if len(pts) < 4:
+        return mean
+    a = np.column_stack([2 * (pts - mean), np.ones(len(pts))])
+    b = np.sum((pts - mean) ** 2, axis=1)
+    sol, *_ = np.linalg.lstsq(a, b, rcond=None)
+    width = np.linalg.norm(pts - mean, axis=1).max()
+    return mean + sol[:3] if np.linalg.norm(sol[:3]) <= width else mean
+
+
+def _shadow_samples(
+    rays: Rays, pts: np.ndarray, o: np.ndarray, cell: float, dims, shadow: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Samples (m, k, 3) every half cell up to ``shadow`` behind each point along its ray, and
+    which of them lie in the grid in a cell no ray passed through (m, k)."""
+    step = cell / 2
+    v = pts - rays.point_origin
+    r = np.linalg.norm(v, axis=1)
+    d = v / np.maximum(r, 1e-12)[:, None]
+    seen = np.zeros(math.prod(dims), dtype=bool)  # passed through by a ray: free
+    hits = _along(rays.point_origin, d, np.zeros_like(r), np.maximum(r - cell, 0.0), step)
+    seen[_cells(hits, o, cell, dims)] = True
+    if len(rays.miss_length):
+        m = rays.miss_direction
+        misses = _along(rays.miss_origin, m, np.zeros(len(m)), rays.miss_length, step)
+        seen[_cells(misses, o, cell, dims)] = True
+    k = max(1, math.ceil(shadow / step))
+    behind = pts[:, None] + (step * np.arange(1, k + 1))[None, :, None] * d[:, None]
+    inside, flat = _inside(behind.reshape(-1, 3), o, cell, dims)
+    hidden = np.zeros(inside.shape, dtype=bool)
+    hidden[inside] = ~seen[flat]
+    return behind, hidden.reshape(len(pts), k)
+
+
+def _grid_values(
+    pts: np.ndarray, o: np.ndarray, cell: float, dims, extra: np.ndarray | None = None
+) -> np.ndarray:
+    inside, flat = _inside(pts, o, cell, dims)
+    if not len(flat) and (extra is None or not len(extra)):
         return np.full(dims, cell * math.sqrt(sum(d * d for d in dims)))
-    flat = np.ravel_multi_index(tuple(idx[inside].T), dims)
     # each occupied cell's representative: the mean of its points
     count = np.bincount(flat, minlength=math.prod(dims)).astype(np.float64)
     rep = np.stack(
@@ -128,11 +216,15 @@ def _grid_values(pts: np.ndarray, o: np.ndarray, cell: float, dims) -> np.ndarra
     )
     occupied = count > 0
     rep[occupied] = rep[occupied] / count[occupied, None]
+    centres = [o[a] + (np.arange(dims[a]) + 0.5) * cell for a in range(3)]
+    grid = np.stack(np.meshgrid(*centres, indexing="ij"), axis=-1).reshape(-1, 3)
+    if extra is not None and len(extra):  # shadow cells: represented by their centres
+        fill = extra[~occupied[extra]]
+        rep[fill] = grid[fill]
+        occupied[fill] = True
     free = ~occupied.reshape(dims)
     nearest = ndimage.distance_transform_edt(free, return_distances=False, return_indices=True)
     nearest_flat = np.ravel_multi_index(tuple(nearest), dims).reshape(-1)
-    centres = [o[a] + (np.arange(dims[a]) + 0.5) * cell for a in range(3)]
-    grid = np.stack(np.meshgrid(*centres, indexing="ij"), axis=-1).reshape(-1, 3)
     return np.linalg.norm(grid - rep[nearest_flat], axis=-1).reshape(dims)
 
 
