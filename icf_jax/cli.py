@@ -373,6 +373,7 @@ def _bench(args: argparse.Namespace) -> int:
             max_attempts=args.max_attempts,
             budget=args.budget,
             backend=backend,
+            robot=args.robot,
         )
         from .bench.table import markdown as table_markdown
 
@@ -558,6 +559,10 @@ def build_parser() -> argparse.ArgumentParser:
         type=_integer(1),
         default=15,
         help="stochastic methods: cap on runs per cell",
+    )
+    table.add_argument(
+        "--robot",
+        help="an embedded robot to pose the scenarios for: panda or ur5e (default: the Panda)",
     )
     for p in (run, table):
         p.add_argument(

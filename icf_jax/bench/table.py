@@ -97,11 +97,14 @@ def cells(
     ]
 
 
-def _execute(method: str, problem: str, seed: int, budget: float) -> dict[str, Any]:
+def _execute(
+    method: str, problem: str, seed: int, budget: float, robot: str | None = None
+) -> dict[str, Any]:
     from ..world.scene_files import resolve_scenario
 
-    record = run_method(method, resolve_scenario(problem), seed, budget)
+    record = run_method(method, resolve_scenario(problem, robot=robot), seed, budget)
     record["problem"] = problem
+    record["robot"] = robot
     return record
 
 
@@ -231,8 +234,10 @@ def bench_table(
     budget: float = 0.5,
     backend: Backend = LOCAL,
     figure: bool = True,
+    robot: str | None = None,
 ) -> dict[str, Any]:
-    """Run (or resume) the table and write its reports; returns the report dict."""
+    """Run (or resume) the table and write its reports; returns the report dict. ``robot``: an
+    embedded robot's name to pose the scenarios for (``world.retarget``; default: the Panda)."""
     for m in methods:
         if not known_label(m):
             raise ValueError(f"unknown method {m!r}; expected some of {list(REACTIVE + GLOBAL)}")
@@ -241,8 +246,15 @@ def bench_table(
             f"need 1 <= successes <= max_attempts, got successes={successes}, "
             f"max_attempts={max_attempts}"
         )
+    if robot is not None:
+        from ..robot.model import robot_source
+
+        robot_source(robot)  # an unknown name: one message before any run starts
     out = Path(out)
     log = RunLog(out / "runs.jsonl")
+    others = sorted({str(r.get("robot")) for r in log.records} - {str(robot)})
+    if others:
+        raise ValueError(f"{out} holds runs of robot {others[0]}, not {robot}; use another --out")
     pairs = cells(methods, scenarios)
     t0 = time.perf_counter()
 
@@ -271,7 +283,7 @@ def bench_table(
 
     run_jobs(
         jobs,
-        functools.partial(_execute, budget=budget),
+        functools.partial(_execute, budget=budget, robot=robot),
         log,
         backend=backend,
         desc="bench table",
@@ -280,7 +292,7 @@ def bench_table(
     rows = summarize(log.records, pairs)
     command = (
         f"icf bench table --successes {successes} --max-attempts {max_attempts} "
-        f"--budget {budget} {backend.describe()}"
+        f"--budget {budget} {backend.describe()}" + (f" --robot {robot}" if robot else "")
     )
     report = {
         **run_report(command, t0, log.records),

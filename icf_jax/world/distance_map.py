@@ -14,11 +14,19 @@ of the system reads the scene's primitives; the MuJoCo judge alone does).
   so an agent's prediction sees it where it will be (as the agents see primitives move on at
   constant velocity).
 
+- **Shadows**: a camera sees a body's near side only. Given the rays (:class:`Rays`), the cells
+  up to ``shadow`` [m] behind each still hit along its ray are occupied too (represented by
+  their centres), unless some ray passed through them (the cells a ray crosses before its hit,
+  or along its whole range when it hits nothing): what one camera cannot see behind a surface
+  but another sees free is free; what no camera sees within ``shadow`` of a surface is not.
+  Without shadows the map was optimistic by more than 1 cm in 83-86 % of the configurations
+  within 10 cm of the obstacles of the paper-scale static1, static2 and complex (the wall's
+  hidden robot-side face, the ball's far side), with them in 24-32 % (and pessimistic by more
+  than 5 cm in 15-22 %; 1,500 random configurations per scene, 2026-12-19). Farther behind or
+  out of every view, space counts as free, as in MoveIt's occupancy maps.
+
 :func:`map_distance` (jitted, at any time) and :func:`map_distance_np` (NumPy, at the frame's
-time: the planner's snapshot) give the nearer of the two. Space behind a seen surface counts as
-free, as in MoveIt's occupancy maps: a body reaching it must first cross the surface, which
-every check at the planner's resolution sees (a collision sphere moves less than its diameter
-between two checks); what no camera sees is not there.
+time: the planner's snapshot) give the nearer of the two.
 
 One grid per robot (:func:`robot_map_box`: a cube around the base that holds every point the
 robot can reach) and one mover per obstacle id, so every frame's map has the same shapes and
