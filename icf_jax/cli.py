@@ -28,7 +28,8 @@ def _demo(args: argparse.Namespace) -> int:
     import jax.numpy as jnp
 
     from .robot.kinematics import forward_kinematics, jacobians
-    from .robot.model import PANDA_HOME, RobotModel, load_mjmodel, panda_mjmodel
+    from .robot.model import RobotModel
+    from .robot.source import PANDA_HOME, load_mjmodel, panda_mjmodel
 
     mj = load_mjmodel(args.model) if args.model else panda_mjmodel()
     model = RobotModel.from_mjmodel(mj, dtype=jnp.float32)
@@ -663,7 +664,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    from .robot.model import RobotModelError
+    from .robot.source import RobotModelError
 
     # SIGTERM (a scheduler, `kill`) ends a command as Ctrl-C does: cleanly, results kept
     # (only from the main thread; restored on return, for callers such as tests)

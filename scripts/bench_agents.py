@@ -34,7 +34,7 @@ from icf_jax.control import make_params
 from icf_jax.runtime import set_xla_flags
 from icf_jax.world.cloud import CloudTemplate, cloud_template
 from icf_jax.world.downsample import default_voxel, voxel_downsample
-from icf_jax.world.primitives import Motion, Obstacle
+from icf_jax.world.obstacles import Motion, Obstacle
 from icf_jax.world.scene import World, with_fixed_cloud
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"

@@ -38,7 +38,7 @@ from icf_jax.runtime import configure_low_latency
 from icf_jax.world.cloud import PointCloud, cloud_at, cloud_template
 from icf_jax.world.downsample import default_voxel, voxel_downsample
 from icf_jax.world.neighbours import build_index, fitted, gather, robot_grid
-from icf_jax.world.primitives import Obstacle
+from icf_jax.world.obstacles import Obstacle
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
 P = DEFAULTS

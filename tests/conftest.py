@@ -29,7 +29,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 import icf_jax as ij  # noqa: E402
-from icf_jax.robot.model import MBM_PANDA_SITES  # noqa: E402
+from icf_jax.robot.source import MBM_PANDA_SITES  # noqa: E402
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 DATA = Path(__file__).resolve().parent / "data"  # shipped: tests/data/README.md

@@ -109,7 +109,7 @@ def test_plan_following_reference_and_tracking():
     plan-following controller brings the joints along a reference to its last configuration."""
     from icf_jax.agents.rollout import at_reference, rollout
     from icf_jax.control import REF_WAYPOINTS
-    from icf_jax.world.primitives import Obstacle
+    from icf_jax.world.obstacles import Obstacle
     from icf_jax.world.scenarios import make_scenario
 
     q0 = np.asarray(ij.PANDA_HOME, float)

@@ -19,10 +19,10 @@ import icf_jax as ij
 from icf_jax.cli import main
 from icf_jax.control import DEFAULTS, PARAM_RANGES, check_param, make_params
 from icf_jax.planners.reactive import Controller
-from icf_jax.robot.model import panda_source
+from icf_jax.robot.source import panda_source
 from icf_jax.world.camera import Camera
 from icf_jax.world.cloud import cloud_at
-from icf_jax.world.primitives import ObstacleError
+from icf_jax.world.obstacles import ObstacleError
 from icf_jax.world.scenarios import end_effector_pose
 from icf_jax.world.scene import build_world
 

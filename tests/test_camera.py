@@ -14,8 +14,9 @@ from icf_jax.world.camera import (
     DepthSensor,
     cameras_from_names,
 )
-from icf_jax.world.primitives import Motion, Obstacle, ObstacleError, stack_obstacles
+from icf_jax.world.obstacles import Motion, Obstacle, ObstacleError
 from icf_jax.world.primitives import scene_signed_distance as sdf
+from icf_jax.world.primitives import stack_obstacles
 
 EYE = Camera("eye", (1.5, 0.0, 0.5), (0.0, 0.0, 0.5), width=48, height=36, noise=0.0)
 

@@ -10,17 +10,16 @@ import pytest
 
 import icf_jax as ij
 from icf_jax.global_planning.ompl_plan import PlanRequest, plan
-from icf_jax.global_planning.validity import MapValidity, SphereValidity
+from icf_jax.global_planning.validity import MapValidity, SphereValidity, map_distance_np
 from icf_jax.world.cloud import cloud_at, sample_surface
 from icf_jax.world.distance_map import (
     MAP_CELL,
     Rays,
     build_distance_map,
     map_distance,
-    map_distance_np,
     robot_map_box,
 )
-from icf_jax.world.primitives import Obstacle
+from icf_jax.world.obstacles import Obstacle
 from icf_jax.world.scene import build_world
 
 ORIGIN, CELL, DIMS = (-0.5, -0.5, -0.5), 0.05, (20, 20, 20)

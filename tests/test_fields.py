@@ -330,7 +330,8 @@ def test_rigid_path_equals_general_path():
 
 def _two_ball_cloud():
     from icf_jax.world.cloud import cloud_at, cloud_template
-    from icf_jax.world.primitives import Motion, Obstacle, stack_obstacles
+    from icf_jax.world.obstacles import Motion, Obstacle
+    from icf_jax.world.primitives import stack_obstacles
 
     obs = [
         Obstacle("sphere", (0.1,), (0.5, 0.0, 0.4), motion=Motion.constant((0.0, 0.2, 0.0))),

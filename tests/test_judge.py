@@ -8,9 +8,9 @@ from conftest import PANDA_URDF, random_configs
 from test_world import SHAPES, numpy_sdf
 
 import icf_jax as ij
-from icf_jax.robot.model import mbm_panda, panda_source
+from icf_jax.robot.source import mbm_panda, panda_source
 from icf_jax.world.mujoco_scene import Judge
-from icf_jax.world.primitives import Motion, Obstacle
+from icf_jax.world.obstacles import Motion, Obstacle
 
 JUDGE_TOLERANCE = 1e-9  # m; MuJoCo's sphere-sphere/box/cylinder distances are analytic
 

@@ -84,3 +84,49 @@ def test_imports_only_downward(path):
         if part != own and LAYERS.get(part, -1) >= LAYERS[own]
     ]
     assert not bad, "\n".join(bad)
+
+
+def test_public_api_table_matches_its_imports():
+    """``icf_jax._API`` (what loads on first use) lists exactly the names the TYPE_CHECKING
+    imports give type checkers, each from the same module; every name resolves."""
+    import icf_jax
+
+    tree = ast.parse((PACKAGE / "__init__.py").read_text())
+    imported = {}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.level == 1:
+            for alias in node.names:
+                imported[alias.asname or alias.name] = "." + (node.module or "")
+    assert imported == icf_jax._API
+    for name in imported:
+        assert getattr(icf_jax, name) is not None
+    with pytest.raises(AttributeError, match="no attribute 'nope'"):
+        icf_jax.nope  # noqa: B018
+
+
+def test_the_planner_worker_plans_without_jax():
+    """The OMPL worker's modules plan (primitives and a sensed map alike) in a fresh interpreter
+    without importing JAX: ``jax`` is not in ``sys.modules`` afterwards."""
+    import subprocess
+    import sys
+
+    code = """
+import sys
+import numpy as np
+from icf_jax.global_planning import worker  # noqa: F401  (the worker process's own import)
+from icf_jax.global_planning.ompl_plan import PlanRequest, plan
+from icf_jax.global_planning.validity import MapSnapshot
+from icf_jax.robot.source import PANDA_HOME, panda_source
+from icf_jax.world.obstacles import Obstacle
+goal = tuple(float(x) for x in PANDA_HOME + 0.3)
+start = tuple(float(x) for x in PANDA_HOME)
+ball = (Obstacle("sphere", (0.05,), (0.6, 0.4, 0.6)),)
+r1 = plan(PlanRequest(panda_source(), ball, start, goal, "rrtconnect", 2.0))
+empty = MapSnapshot(np.full((4, 4, 4), 9.0), (-2.0, -2.0, -2.0), 1.0, np.zeros((0, 3)), np.zeros(0))
+r2 = plan(PlanRequest(panda_source(), (), start, goal, "rrtconnect", 2.0, sensed=empty))
+print(r1.status, r2.status, "jax" in sys.modules)
+"""
+    cmd = [sys.executable, "-c", code]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ["solved", "solved", "False"], out.stdout

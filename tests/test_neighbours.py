@@ -23,7 +23,8 @@ from icf_jax.world.neighbours import (
     robot_grid,
     workspace_grid,
 )
-from icf_jax.world.primitives import Obstacle, stack_obstacles
+from icf_jax.world.obstacles import Obstacle
+from icf_jax.world.primitives import stack_obstacles
 from icf_jax.world.scenarios import make_scenario
 from icf_jax.world.scene import build_world, scene_cloud
 

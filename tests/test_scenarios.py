@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from conftest import MBM, PANDA_URDF, SHARED_MBM, assert_close, needs_shared
 
-from icf_jax.robot.model import mbm_panda
+from icf_jax.robot.source import mbm_panda
 from icf_jax.world.generator import CLEARANCE, random_scenario
 from icf_jax.world.mbm import (
     MBMError,

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from conftest import DATA, run_icf
 
-from icf_jax.robot.model import mbm_panda
+from icf_jax.robot.source import mbm_panda
 from icf_jax.world.mbm import load_mbm_problem
-from icf_jax.world.primitives import Motion, Obstacle
+from icf_jax.world.obstacles import Motion, Obstacle
 from icf_jax.world.scenarios import end_effector_pose
 from icf_jax.world.scene_files import SceneFileError, resolve_scenario
 

@@ -238,7 +238,7 @@ def test_urdf_meshes_follow_the_model_frames():
     import viser
     from conftest import SHARED
 
-    from icf_jax.robot.model import panda_mjmodel
+    from icf_jax.robot.source import panda_mjmodel
     from icf_jax.viz.scene import SceneLayers, load_urdf_meshes
     from icf_jax.world.scenarios import load_scenario
     from icf_jax.world.scene import build_world

@@ -16,14 +16,8 @@ from icf_jax.world.cloud import (
     estimate_normals,
     sample_surface,
 )
-from icf_jax.world.primitives import (
-    Motion,
-    Obstacle,
-    ObstacleError,
-    obstacle_states,
-    scene_signed_distance,
-    stack_obstacles,
-)
+from icf_jax.world.obstacles import Motion, Obstacle, ObstacleError
+from icf_jax.world.primitives import obstacle_states, scene_signed_distance, stack_obstacles
 
 TILT = (np.cos(0.4), 0.3 * np.sin(0.4), -0.5 * np.sin(0.4), np.sqrt(0.66) * np.sin(0.4))
 SHAPES = [

@@ -17,7 +17,8 @@ from .._pytree import PyTree
 from ..control import ControlParams
 from ..robot.kinematics import forward_kinematics, jacobians
 from ..world.distance_map import map_distance
-from ..world.primitives import MOTIONS, ObstacleSet, obstacle_states, scene_signed_distance
+from ..world.obstacles import MOTIONS
+from ..world.primitives import ObstacleSet, obstacle_states, scene_signed_distance
 from ..world.scene import World
 from .rollout import RobotState, step
 

@@ -163,7 +163,7 @@ def bench_random(
 # -- MotionBenchMaker suite ---------------------------------------------------------------------
 @functools.lru_cache(maxsize=1)
 def _mbm_robot(urdf: str):
-    from ..robot.model import mbm_panda
+    from ..robot.source import mbm_panda
 
     return mbm_panda(urdf)
 

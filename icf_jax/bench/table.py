@@ -247,7 +247,7 @@ def bench_table(
             f"max_attempts={max_attempts}"
         )
     if robot is not None:
-        from ..robot.model import robot_source
+        from ..robot.source import robot_source
 
         robot_source(robot)  # an unknown name: one message before any run starts
     out = Path(out)

@@ -15,10 +15,9 @@ import time
 
 import numpy as np
 
-from ..robot.model import RobotSource
-from ..world.distance_map import DistanceMap
-from ..world.primitives import Obstacle
-from .validity import MapValidity, SphereValidity
+from ..robot.source import RobotSource
+from ..world.obstacles import Obstacle
+from .validity import MapSnapshot, MapValidity, SphereValidity
 
 PLANNERS = ("prm", "rrtstar", "rrtconnect")
 
@@ -49,7 +48,7 @@ class PlanRequest:
     simplify: float = 0.05  # s of path simplification after solving (0: none)
     request_id: int = 0
     # a sensed distance map (NumPy values): validity against it instead of ``obstacles``
-    sensed: DistanceMap | None = None
+    sensed: MapSnapshot | None = None
 
     def __post_init__(self):
         if self.planner not in PLANNERS:
@@ -78,7 +77,7 @@ class PlanResponse:
 
 def obstacles_at(obstacles, t: float) -> tuple[Obstacle, ...]:
     """Static copies of ``obstacles`` at their positions at time ``t`` (a planning snapshot)."""
-    from ..world.primitives import Motion
+    from ..world.obstacles import Motion
 
     return tuple(
         dataclasses.replace(ob, pos=tuple(float(x) for x in ob.position_at(t)), motion=Motion())

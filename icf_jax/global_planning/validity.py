@@ -14,20 +14,23 @@ Two paths over the same geometry (the robot's sphere geoms, the primitives at fi
 distance_map.DistanceMap` (a run with cameras): sphere centres by ``mj_kinematics``, distances
 by the map's trilinear lookup.
 
-Used by the OMPL worker, which computes nothing with JAX and imports no OMPL here.
+Used by the OMPL worker process, which imports neither JAX nor OMPL from here (tested).
 """
 
 from __future__ import annotations
 
 import dataclasses
 from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 import mujoco
 import numpy as np
 
-from ..robot.model import RobotSource
-from ..world.distance_map import DistanceMap, map_distance_np
-from ..world.primitives import Motion, Obstacle
+from ..robot.source import RobotSource
+from ..world.obstacles import Motion, Obstacle
+
+if TYPE_CHECKING:
+    from ..world.distance_map import DistanceMap
 
 
 def primitive_distance(
@@ -128,20 +131,73 @@ class SphereValidity:
         return int(self.data.ncon) == 0
 
 
+@dataclasses.dataclass(frozen=True, eq=False)
+class MapSnapshot:
+    """A sensed :class:`~icf_jax.world.distance_map.DistanceMap` at its frame's time, in NumPy
+    (float64): what a plan request carries to the worker (picklable, no JAX)."""
+
+    values: np.ndarray  # (nx, ny, nz) [m]
+    origin: tuple[float, float, float]
+    cell: float
+    mover_pos: np.ndarray  # (k, 3) [m]
+    mover_radius: np.ndarray  # (k,) [m], -inf for padding
+
+    @classmethod
+    def of(cls, dm: Any) -> MapSnapshot:
+        """The snapshot of a map (a ``DistanceMap``, on any device, or a snapshot)."""
+        return cls(
+            np.asarray(dm.values, dtype=np.float64),
+            tuple(float(x) for x in dm.origin),  # type: ignore[arg-type]
+            float(dm.cell),
+            np.asarray(dm.mover_pos, dtype=np.float64).reshape(-1, 3),
+            np.asarray(dm.mover_radius, dtype=np.float64).reshape(-1),
+        )
+
+
+def map_distance_np(dm: Any, x: np.ndarray) -> np.ndarray:
+    """:func:`~icf_jax.world.distance_map.map_distance` at the frame's time in NumPy (float64),
+    of a :class:`MapSnapshot` or a ``DistanceMap`` at points ``x`` (m, 3) [m]: (m,), for the
+    planner's validity (a snapshot: movers where the frame saw them; no jaxtyping here, whose
+    array types import JAX). A
+    validity check queries ~60 points, so per-call overhead is its cost: the weights of the 8
+    corners as one outer product and the corners as one gather through flat indices."""
+    v = np.asarray(dm.values, dtype=np.float64)
+    n = np.array(v.shape)
+    u = (np.asarray(x, dtype=np.float64).reshape(-1, 3) - dm.origin) / dm.cell - 0.5
+    i0 = np.minimum(np.maximum(np.floor(u), 0), n - 2)
+    f = np.minimum(np.maximum(u - i0, 0.0), 1.0)
+    g = np.stack([1.0 - f, f], axis=1)  # (m, 2, 3): weight of the lower / upper corner per axis
+    w = (g[:, :, None, None, 0] * g[:, None, :, None, 1] * g[:, None, None, :, 2]).reshape(-1, 8)
+    s0, s1 = n[1] * n[2], n[2]
+    base = i0 @ np.array([s0, s1, 1.0])
+    offsets = np.array([a * s0 + b * s1 + c for a in (0, 1) for b in (0, 1) for c in (0, 1)])
+    corners = v.reshape(-1)[base.astype(np.int64)[:, None] + offsets]  # (m, 8)
+    grid = np.einsum("mc,mc->m", w, corners)
+    radius = np.asarray(dm.mover_radius, dtype=np.float64)
+    if not np.isfinite(radius).any():
+        return grid
+    live = np.isfinite(radius)
+    centres = np.asarray(dm.mover_pos, dtype=np.float64)[live]
+    xs = np.asarray(x, dtype=np.float64).reshape(-1, 3)
+    d = np.linalg.norm(xs[:, None] - centres[None], axis=-1) - radius[live][None]
+    return np.minimum(grid, d.min(axis=1))
+
+
 _ROBOT_ONLY: dict[RobotSource, SphereValidity] = {}
 
 
 class MapValidity:
     """:class:`SphereValidity`'s checks against a sensed distance map instead of primitives."""
 
-    def __init__(self, robot: RobotSource, sensed: DistanceMap, margin: float = 0.0) -> None:
+    def __init__(
+        self, robot: RobotSource, sensed: MapSnapshot | DistanceMap, margin: float = 0.0
+    ) -> None:
         kin = _ROBOT_ONLY.get(robot)
         if kin is None:  # the robot's MuJoCo model, compiled once per process
             _ROBOT_ONLY.clear()
             kin = _ROBOT_ONLY[robot] = SphereValidity(robot, ())
         self._kin, self.mj = kin, kin.mj
-        values = np.asarray(sensed.values, np.float64)  # once, not at every check
-        self.sensed = dataclasses.replace(sensed, values=values)  # type: ignore[arg-type]
+        self.sensed = MapSnapshot.of(sensed)  # NumPy float64 once, not at every check
         self.radius, self.margin = kin.radius, float(margin)
         self.checks = 0
 

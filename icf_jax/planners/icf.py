@@ -61,6 +61,7 @@ from ..fields.heuristics import HEURISTICS
 from ..global_planning.extraction import Extraction, extract_field_vectors
 from ..global_planning.ompl_plan import RESOLUTION, PlanRequest, PlanResponse, obstacles_at
 from ..global_planning.timing import time_path
+from ..global_planning.validity import MapSnapshot
 from ..global_planning.worker import PlannerWorker
 from ..robot.kinematics import end_effector_position, forward_kinematics
 from ..world.scenarios import Scenario
@@ -210,7 +211,7 @@ class ICFPlanner:
             self.resolution,
             self.num_states,
             request_id=self.requests,
-            sensed=None if sensed is None else jax.device_get(sensed),
+            sensed=None if sensed is None else MapSnapshot.of(sensed),
         )
 
     def _request(self, state: RobotState, budget: float | None = None) -> None:

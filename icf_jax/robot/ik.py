@@ -13,8 +13,9 @@ from jaxtyping import Array, ArrayLike, Float
 
 from .._pytree import PyTree
 from .kinematics import check_q, forward_kinematics, jacobians
-from .model import RobotModel, RobotSource
+from .model import RobotModel
 from .so3 import rotation_error
+from .source import RobotSource
 
 
 class IKResult(PyTree):

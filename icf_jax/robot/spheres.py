@@ -119,7 +119,7 @@ def cover_file(
 ) -> int:
     """Write ``src`` (MJCF or URDF) with :func:`cover_spec`'s spheres as the MJCF ``dst``;
     returns the number of collision spheres."""
-    from .model import load_mjspec
+    from .source import load_mjspec
 
     spec = cover_spec(load_mjspec(src), tolerance)
     xml = spec.to_xml()

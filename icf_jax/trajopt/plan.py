@@ -20,8 +20,9 @@ import numpy as np
 
 from ..global_planning.ompl_plan import PlanResponse
 from ..global_planning.validity import SphereValidity
-from ..robot.model import RobotSource
-from ..world.primitives import Obstacle, stack_obstacles
+from ..robot.source import RobotSource
+from ..world.obstacles import Obstacle
+from ..world.primitives import stack_obstacles
 from .chomp import chomp_steps, default_optimizer, preconditioner
 from .cost import full_path, make_problem, straight_line
 from .stomp import stomp_init, stomp_iteration

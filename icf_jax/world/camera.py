@@ -43,7 +43,7 @@ import numpy as np
 from .cloud import PointCloud, cloud_from_points, empty_cloud
 from .distance_map import MAP_CELL, Rays, build_distance_map, robot_map_box
 from .mujoco_scene import obstacle_spec
-from .primitives import Obstacle, ObstacleError
+from .obstacles import Obstacle, ObstacleError
 from .scene import World, with_fixed_cloud
 
 # Neighbour budget per control point for camera clouds: one shape for every frame (no

@@ -25,7 +25,8 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from .._pytree import PyTree, static
-from .primitives import Obstacle, ObstacleError, ObstacleSet, obstacle_states
+from .obstacles import Obstacle, ObstacleError
+from .primitives import ObstacleSet, obstacle_states
 
 
 class PointCloud(PyTree):

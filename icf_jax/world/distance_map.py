@@ -25,8 +25,9 @@ of the system reads the scene's primitives; the MuJoCo judge alone does).
   than 5 cm in 15-22 %; 1,500 random configurations per scene, 2026-12-19). Farther behind or
   out of every view, space counts as free, as in MoveIt's occupancy maps.
 
-:func:`map_distance` (jitted, at any time) and :func:`map_distance_np` (NumPy, at the frame's
-time: the planner's snapshot) give the nearer of the two.
+:func:`map_distance` (jitted, at any time) and its NumPy twin for the planner's worker
+(:func:`icf_jax.global_planning.validity.map_distance_np`, at the frame's time: the planner's
+snapshot) give the nearer of the two.
 
 One grid per robot (:func:`robot_map_box`: a cube around the base that holds every point the
 robot can reach) and one mover per obstacle id, so every frame's map has the same shapes and
@@ -269,30 +270,3 @@ def _trilinear(dm: DistanceMap, x: Float[Array, "m 3"]) -> Float[Array, " m"]:
         i = i0 + bit
         out = out + w * v[i[:, 0], i[:, 1], i[:, 2]]
     return out
-
-
-def map_distance_np(dm: DistanceMap, x: Float[np.ndarray, "m 3"]) -> Float[np.ndarray, " m"]:
-    """:func:`map_distance` at the frame's time in NumPy (float64), for host code such as the
-    planner's validity (a snapshot, movers where the frame saw them). A
-    validity check queries ~60 points, so per-call overhead is its cost: the weights of the 8
-    corners as one outer product and the corners as one gather through flat indices."""
-    v = np.asarray(dm.values, dtype=np.float64)
-    n = np.array(v.shape)
-    u = (np.asarray(x, dtype=np.float64).reshape(-1, 3) - dm.origin) / dm.cell - 0.5
-    i0 = np.minimum(np.maximum(np.floor(u), 0), n - 2)
-    f = np.minimum(np.maximum(u - i0, 0.0), 1.0)
-    g = np.stack([1.0 - f, f], axis=1)  # (m, 2, 3): weight of the lower / upper corner per axis
-    w = (g[:, :, None, None, 0] * g[:, None, :, None, 1] * g[:, None, None, :, 2]).reshape(-1, 8)
-    s0, s1 = n[1] * n[2], n[2]
-    base = i0 @ np.array([s0, s1, 1.0])
-    offsets = np.array([a * s0 + b * s1 + c for a in (0, 1) for b in (0, 1) for c in (0, 1)])
-    corners = v.reshape(-1)[base.astype(np.int64)[:, None] + offsets]  # (m, 8)
-    grid = np.einsum("mc,mc->m", w, corners)
-    radius = np.asarray(dm.mover_radius, dtype=np.float64)
-    if not np.isfinite(radius).any():
-        return grid
-    live = np.isfinite(radius)
-    centres = np.asarray(dm.mover_pos, dtype=np.float64)[live]
-    xs = np.asarray(x, dtype=np.float64).reshape(-1, 3)
-    d = np.linalg.norm(xs[:, None] - centres[None], axis=-1) - radius[live][None]
-    return np.minimum(grid, d.min(axis=1))

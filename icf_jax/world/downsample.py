@@ -19,7 +19,7 @@ import numpy as np
 
 from ..robot.model import RobotModel
 from .cloud import PointCloud
-from .primitives import ObstacleError
+from .obstacles import ObstacleError
 
 
 def default_voxel(model: RobotModel) -> float:

@@ -19,9 +19,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..robot.ik import solve_near_home
-from ..robot.model import RobotSource, panda_source
+from ..robot.source import RobotSource, panda_source
 from ..world.mujoco_scene import Judge
-from .primitives import Motion, Obstacle
+from .obstacles import Motion, Obstacle
 from .scenarios import DOWN, Scenario, make_scenario
 
 WORKSPACE_LOW = np.array([0.25, -0.55, 0.15])

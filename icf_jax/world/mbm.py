@@ -19,9 +19,9 @@ from typing import Any
 import numpy as np
 import yaml
 
-from ..robot.model import RobotSource
+from ..robot.source import RobotSource
 from .mujoco_scene import check_endpoints
-from .primitives import Obstacle, ObstacleError
+from .obstacles import Obstacle, ObstacleError
 from .scenarios import Scenario, make_scenario
 
 ARM_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))

@@ -17,10 +17,10 @@ from collections.abc import Sequence
 
 import mujoco
 import numpy as np
-from jaxtyping import ArrayLike
+from numpy.typing import ArrayLike
 
-from ..robot.model import RobotSource
-from .primitives import Obstacle
+from ..robot.source import RobotSource
+from .obstacles import Obstacle
 
 _GEOM_TYPES = {
     "sphere": mujoco.mjtGeom.mjGEOM_SPHERE,

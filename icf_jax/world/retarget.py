@@ -11,7 +11,7 @@ import dataclasses
 import numpy as np
 
 from ..robot.ik import solve_near_home
-from ..robot.model import RobotSource
+from ..robot.source import RobotSource
 from .mujoco_scene import check_endpoints
 from .scenarios import Scenario, end_effector_pose
 

@@ -16,8 +16,8 @@ from collections.abc import Callable
 import mujoco
 import numpy as np
 
-from ..robot.model import RobotSource, panda_source
-from .primitives import Motion, Obstacle
+from ..robot.source import RobotSource, panda_source
+from .obstacles import Motion, Obstacle
 
 DOWN = np.diag([1.0, -1.0, -1.0])  # tool z pointing down (world -z), as in the home pose
 

@@ -26,10 +26,10 @@ from typing import Any
 import numpy as np
 import yaml
 
-from ..robot.model import mbm_panda, panda_source, robot_source
+from ..robot.source import mbm_panda, panda_source, robot_source
 from .mbm import MBMError, default_mbm_urdf, load_mbm_problem
 from .mujoco_scene import check_endpoints
-from .primitives import Motion, Obstacle, ObstacleError
+from .obstacles import Motion, Obstacle, ObstacleError
 from .retarget import for_robot
 from .scenarios import SCENARIOS, Scenario, load_scenario, make_scenario
 
