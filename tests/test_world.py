@@ -18,6 +18,7 @@ from icf_jax.world.cloud import (
 )
 from icf_jax.world.obstacles import Motion, Obstacle, ObstacleError
 from icf_jax.world.primitives import obstacle_states, scene_signed_distance, stack_obstacles
+from icf_jax.world.shapes import SHAPES as SHAPE_TABLE
 
 TILT = (np.cos(0.4), 0.3 * np.sin(0.4), -0.5 * np.sin(0.4), np.sqrt(0.66) * np.sin(0.4))
 SHAPES = [
@@ -220,3 +221,41 @@ def test_bad_motion_is_named():
         Motion("teleport")
     with pytest.raises(ObstacleError, match="NaN"):
         cloud_from_points(np.array([[0, 0, 0], [np.nan, 0, 0], [1, 1, 1]]), 10, cluster_radius=0.1)
+
+
+@pytest.mark.parametrize("name", list(SHAPE_TABLE))
+def test_every_shape_entry_is_whole_and_consistent(name):
+    """Each entry of the shape table: its samples lie on its surface (|distance| < 1e-9) with
+    normals along the distance's gradient (central differences), its JAX distance is its NumPy
+    distance, its MuJoCo geom type and its viser drawing call exist, and its bounding radius
+    holds every sample."""
+    import mujoco
+    import viser
+
+    entry = SHAPE_TABLE[name]
+    size = np.array([0.12, 0.07, 0.05])[: entry.size_len]
+    padded = np.zeros(3)
+    padded[: entry.size_len] = size
+    pts, nrm = entry.sample(size, 0.02)
+    assert np.abs(entry.distance(np, pts, padded)).max() < 1e-9
+    h = 1e-6
+    grad = np.stack([(entry.distance(np, pts + h * e, padded) - entry.distance(np, pts - h * e,
+                     padded)) / (2 * h) for e in np.eye(3)], -1)  # fmt: skip
+    smooth = np.linalg.norm(grad, axis=1) > 0.999  # away from edges, where it has a kink
+    assert smooth.mean() > 0.5
+    np.testing.assert_allclose(grad[smooth], nrm[smooth], atol=1e-5)
+    x = np.random.default_rng(0).uniform(-0.2, 0.2, (64, 3))
+    np.testing.assert_allclose(
+        np.asarray(entry.distance(jnp, jnp.asarray(x), jnp.asarray(padded))),
+        entry.distance(np, x, padded),
+        atol=1e-12,
+    )
+    assert hasattr(mujoco.mjtGeom, entry.mj_geom)
+    method, kwargs = entry.draw
+    assert hasattr(viser.SceneApi, method) and kwargs(padded)
+    assert np.linalg.norm(pts, axis=1).max() <= entry.bounding_radius(padded) + 1e-12
+
+
+def test_an_unknown_shape_is_refused_by_name():
+    with pytest.raises(ObstacleError, match="unknown primitive type 'cone'; expected one of"):
+        Obstacle("cone", (0.1,), (0.0, 0.0, 0.0))

@@ -28,6 +28,7 @@ import numpy as np
 
 from ..robot.source import RobotSource
 from ..world.obstacles import Motion, Obstacle
+from ..world.shapes import SHAPES
 
 if TYPE_CHECKING:
     from ..world.distance_map import DistanceMap
@@ -38,27 +39,16 @@ def primitive_distance(
 ) -> np.ndarray:
     """Signed distance [m] of ``points`` (m, 3) to primitives (n,): (m, n), negative inside.
 
-    ``shape`` holds "sphere", "box" or "cylinder" (z axis) per primitive, ``size`` (n, 3) the
-    radius / half extents / (radius, half height), ``rot`` (n, 3, 3) the world-from-local rotations.
+    ``shape`` holds a ``shapes.SHAPES`` name per primitive, ``size`` (n, 3) its sizes (zero-padded),
+    ``rot`` (n, 3, 3) the world-from-local rotations; the shape's distance of the table.
     """
     # local coordinates R^T (p - c) as row vectors: (p - c) R, one matmul per obstacle
     local = np.matmul(points[None, :, :] - pos[:, None, :], rot).transpose(1, 0, 2)
     out = np.empty(local.shape[:2])
-    for kind in ("sphere", "box", "cylinder"):
+    for kind, entry in SHAPES.items():
         j = np.flatnonzero(shape == kind)
-        if not len(j):
-            continue
-        p, s = local[:, j], size[j]
-        if kind == "sphere":
-            out[:, j] = np.linalg.norm(p, axis=-1) - s[:, 0]
-            continue
-        if kind == "box":
-            q = np.abs(p) - s
-        else:
-            q = np.stack(
-                [np.linalg.norm(p[..., :2], axis=-1) - s[:, 0], np.abs(p[..., 2]) - s[:, 1]], -1
-            )
-        out[:, j] = np.linalg.norm(np.maximum(q, 0.0), axis=-1) + np.minimum(q.max(axis=-1), 0.0)
+        if len(j):
+            out[:, j] = entry.distance(np, local[:, j], size[j])
     return out
 
 

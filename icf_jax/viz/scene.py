@@ -29,6 +29,7 @@ from ..world.cloud import PointCloud
 from ..world.primitives import obstacle_states, scene_signed_distance
 from ..world.scenarios import Scenario
 from ..world.scene import World, scene_cloud
+from ..world.shapes import SHAPES
 
 CLOUD_COLOR = (30, 144, 255)
 LAYERS = (
@@ -153,17 +154,11 @@ class SceneLayers:
         self.obstacles: list[Any] = []
         for i, ob in enumerate(scenario.obstacles):
             color = (200, 70, 60)
-            node: Any
-            if ob.shape == "box":
-                node = scene.add_box(
-                    f"/obstacles/{i}", color, dimensions=2 * np.asarray(ob.size), opacity=0.5
-                )
-            elif ob.shape == "sphere":
-                node = scene.add_icosphere(f"/obstacles/{i}", ob.size[0], color, opacity=0.5)
-            else:
-                node = scene.add_cylinder(
-                    f"/obstacles/{i}", ob.size[0], 2 * ob.size[1], color, opacity=0.5
-                )
+            method, kwargs = SHAPES[ob.shape].draw  # the shape table's viser call
+            size = np.asarray(ob.size, dtype=np.float64)
+            node: Any = getattr(scene, method)(
+                f"/obstacles/{i}", color=color, opacity=0.5, **kwargs(size)
+            )
             node.wxyz = np.asarray(ob.quat)
             self.obstacles.append(node)
         self.frusta = [_frustum(scene, cam) for cam in cameras]  # the depth cameras, if any

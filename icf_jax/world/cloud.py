@@ -27,6 +27,7 @@ from jaxtyping import Array, ArrayLike, Bool, Float, Int
 from .._pytree import PyTree, static
 from .obstacles import Obstacle, ObstacleError
 from .primitives import ObstacleSet, obstacle_states
+from .shapes import SHAPES
 
 
 class PointCloud(PyTree):
@@ -62,60 +63,11 @@ class CloudTemplate(PyTree):
 
 
 def sample_surface(ob: Obstacle, spacing: float) -> tuple[np.ndarray, np.ndarray]:
-    """Points on the surface of ``ob`` (its own frame) about ``spacing`` apart, and normals."""
+    """Points on the surface of ``ob`` (its own frame) about ``spacing`` apart, and normals (the
+    shape's sampler, ``shapes.SHAPES``)."""
     if not (math.isfinite(spacing) and spacing > 0):
         raise ObstacleError(f"sampling spacing {spacing} must be a positive length [m]")
-    s = np.asarray(ob.size, dtype=np.float64)
-    if ob.shape == "sphere":
-        r = s[0]
-        n = max(8, math.ceil(4 * math.pi * r * r / spacing**2))
-        i = np.arange(n) + 0.5
-        z = 1 - 2 * i / n
-        phi = math.pi * (1 + 5**0.5) * i
-        normals = np.stack(
-            [np.sqrt(1 - z * z) * np.cos(phi), np.sqrt(1 - z * z) * np.sin(phi), z], 1
-        )
-        return r * normals, normals
-    if ob.shape == "box":
-        pts, nrm = [], []
-        for axis in range(3):
-            u, v = [a for a in range(3) if a != axis]
-            gu, gv = _grid(s[u], spacing), _grid(s[v], spacing)
-            uu, vv = np.meshgrid(gu, gv, indexing="ij")
-            for sign in (-1.0, 1.0):
-                p = np.zeros((uu.size, 3))
-                p[:, u], p[:, v], p[:, axis] = uu.ravel(), vv.ravel(), sign * s[axis]
-                n = np.zeros_like(p)
-                n[:, axis] = sign
-                pts.append(p)
-                nrm.append(n)
-        return np.concatenate(pts), np.concatenate(nrm)
-    # cylinder about z: side, then the two caps in rings
-    r, h = s
-    n_theta = max(8, math.ceil(2 * math.pi * r / spacing))
-    theta = (np.arange(n_theta) + 0.5) * 2 * math.pi / n_theta
-    tt, zz = np.meshgrid(theta, _grid(h, spacing), indexing="ij")
-    side_n = np.stack([np.cos(tt.ravel()), np.sin(tt.ravel()), np.zeros(tt.size)], 1)
-    side_p = side_n * r + np.array([0.0, 0.0, 1.0]) * zz.ravel()[:, None]
-    ring_p = []
-    n_rings = max(1, math.ceil(r / spacing))
-    for k in range(n_rings):
-        rho = (k + 0.5) * r / n_rings
-        m = max(1, math.ceil(2 * math.pi * rho / spacing))
-        a = (np.arange(m) + 0.5) * 2 * math.pi / m
-        ring_p.append(np.stack([rho * np.cos(a), rho * np.sin(a)], 1))
-    disc = np.concatenate(ring_p)
-    pts, nrm = [side_p], [side_n]
-    for sign in (-1.0, 1.0):
-        pts.append(np.column_stack([disc, np.full(len(disc), sign * h)]))
-        nrm.append(np.tile([0.0, 0.0, sign], (len(disc), 1)))
-    return np.concatenate(pts), np.concatenate(nrm)
-
-
-def _grid(half: float, spacing: float) -> np.ndarray:
-    """Cell centres covering [-half, half] with cells at most ``spacing`` wide."""
-    n = max(1, math.ceil(2 * half / spacing))
-    return -half + (np.arange(n) + 0.5) * (2 * half / n)
+    return SHAPES[ob.shape].sample(np.asarray(ob.size, dtype=np.float64), spacing)
 
 
 def cloud_template(

@@ -21,12 +21,8 @@ from numpy.typing import ArrayLike
 
 from ..robot.source import RobotSource
 from .obstacles import Obstacle
+from .shapes import SHAPES
 
-_GEOM_TYPES = {
-    "sphere": mujoco.mjtGeom.mjGEOM_SPHERE,
-    "box": mujoco.mjtGeom.mjGEOM_BOX,
-    "cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER,
-}
 _FAR = 10.0  # m; distances beyond this are reported as this
 
 
@@ -138,7 +134,7 @@ def add_obstacles(spec: mujoco.MjSpec, obstacles: Sequence[Obstacle]) -> list[st
         size[: len(ob.size)] = ob.size
         body.add_geom(
             name=f"obstacle_{i}_{ob.name}" if ob.name else f"obstacle_{i}",
-            type=_GEOM_TYPES[ob.shape],
+            type=getattr(mujoco.mjtGeom, SHAPES[ob.shape].mj_geom),
             size=size,
             # Not 0/0: URDF compilation discards geoms that collide with nothing as "visual".
             contype=0,

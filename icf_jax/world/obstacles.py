@@ -21,9 +21,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-SHAPES = ("sphere", "box", "cylinder")
-SPHERE, BOX, CYLINDER = 0, 1, 2
-_SIZE_LEN = {"sphere": 1, "box": 3, "cylinder": 2}
+from .shapes import SHAPE_NAMES, SHAPES
+
 MOTIONS = ("static", "constant", "waypoints", "sinusoid")
 MAX_WAYPOINTS = 8
 
@@ -89,7 +88,8 @@ class Motion:
 
 @dataclasses.dataclass(frozen=True)
 class Obstacle:
-    """One primitive obstacle: ``shape`` in SHAPES, ``size`` as documented, pose, motion."""
+    """One primitive obstacle: ``shape`` a key of ``shapes.SHAPES``, ``size`` as its entry says,
+    pose, motion."""
 
     shape: str
     size: tuple[float, ...]
@@ -102,9 +102,9 @@ class Obstacle:
         label = f"obstacle {self.name!r}" if self.name else "obstacle"
         if self.shape not in SHAPES:
             raise ObstacleError(
-                f"{label}: unknown primitive type {self.shape!r}; expected {SHAPES}"
+                f"{label}: unknown primitive type {self.shape!r}; expected one of {SHAPE_NAMES}"
             )
-        size = _vec(self.size, _SIZE_LEN[self.shape], f"{label} {self.shape} size [m]")
+        size = _vec(self.size, SHAPES[self.shape].size_len, f"{label} {self.shape} size [m]")
         if np.any(size <= 0):
             raise ObstacleError(f"{label}: {self.shape} size {size.tolist()} must be positive [m]")
         _vec(self.pos, 3, f"{label} position [m]")
@@ -119,12 +119,7 @@ class Obstacle:
 
     @property
     def bounding_radius(self) -> float:
-        s = np.asarray(self.size)
-        if self.shape == "sphere":
-            return float(s[0])
-        if self.shape == "box":
-            return float(np.linalg.norm(s))
-        return float(math.hypot(s[0], s[1]))
+        return SHAPES[self.shape].bounding_radius(np.asarray(self.size, dtype=np.float64))
 
     def position_at(self, t: float) -> np.ndarray:
         """World position of the obstacle's centre at time ``t`` [s] (host side, NumPy)."""

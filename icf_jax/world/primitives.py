@@ -17,16 +17,8 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from .._pytree import PyTree
-from .obstacles import (
-    BOX,
-    MAX_WAYPOINTS,
-    MOTIONS,
-    SHAPES,
-    SPHERE,
-    Motion,
-    Obstacle,
-    ObstacleError,
-)
+from .obstacles import MAX_WAYPOINTS, MOTIONS, Motion, Obstacle, ObstacleError
+from .shapes import SHAPE_NAMES, SHAPES
 
 
 def _motion_arrays(m: Motion) -> tuple:
@@ -106,7 +98,7 @@ def stack_obstacles(
     size[:, 0] = 1e-3  # padding: tiny spheres far away, masked by `valid`
     pos[:] = 1e3
     for i, ob in enumerate(obstacles):
-        shape[i] = SHAPES.index(ob.shape)
+        shape[i] = SHAPE_NAMES.index(ob.shape)
         size[i, : len(ob.size)] = ob.size
         pos[i] = ob.pos
         rot[i] = ob.rot
@@ -161,25 +153,12 @@ def signed_distance(
     rot: Float[ArrayLike, "3 3"],
     point: Float[ArrayLike, " 3"],
 ) -> Float[Array, ""]:
-    """Exact signed distance [m] from ``point`` to one primitive (negative inside)."""
+    """Exact signed distance [m] from ``point`` to one primitive (negative inside): the shape's
+    entry of ``shapes.SHAPES`` on the point in the primitive's frame."""
     size = jnp.asarray(size)
     local = jnp.asarray(rot).T @ (jnp.asarray(point) - jnp.asarray(pos))
-    # sphere
-    d_sphere = _safe_norm(local) - size[0]
-    # box: distance outside plus (negative) depth inside
-    q = jnp.abs(local) - size
-    d_box = _safe_norm(jnp.maximum(q, 0.0)) + jnp.minimum(jnp.max(q), 0.0)
-    # cylinder about z: radial and axial excess
-    c = jnp.array([_safe_norm(local[:2]) - size[0], jnp.abs(local[2]) - size[1]])
-    d_cyl = _safe_norm(jnp.maximum(c, 0.0)) + jnp.minimum(jnp.max(c), 0.0)
-    return jnp.select([shape == SPHERE, shape == BOX], [d_sphere, d_box], d_cyl)
-
-
-def _safe_norm(x: Array) -> Array:
-    """Euclidean norm with a finite gradient at zero."""
-    sq = jnp.sum(x * x)
-    safe = jnp.where(sq > 0, sq, 1.0)
-    return jnp.where(sq > 0, jnp.sqrt(safe), 0.0)
+    cases = [SHAPES[name].distance(jnp, local, size) for name in SHAPE_NAMES]
+    return jnp.select([shape == i for i in range(len(SHAPE_NAMES))], cases, cases[-1])
 
 
 def scene_signed_distance(
