@@ -47,9 +47,13 @@ def _map(sensor: str) -> str:
 
 
 def _column(r: dict) -> str:
+    """The table column of a run: the sensor, and for camera runs what their map was (today's
+    sensed map; the first sensed map, without shadows; or, before 2026-12-19, the primitives)."""
     if r["sensor"] != "camera":
         return r["sensor"]
-    return "camera" if r.get("map") == "sensed" else "camera, known map"
+    return {"sensed": "camera", "sensed, no shadows": "camera, map without shadows"}.get(
+        r.get("map", ""), "camera, known map"
+    )
 
 
 def main() -> None:
@@ -62,6 +66,8 @@ def main() -> None:
     ap.add_argument("--out", default="out/bench-camera")
     ap.add_argument("--log", default="docs/data/camera-runs.jsonl")
     ap.add_argument("--report", default="docs/results.md", help="'' to print only")
+    ap.add_argument("--beside", nargs="*", default=[], help="other run logs to show beside")
+    ap.add_argument("--table-only", action="store_true", help="run nothing; print the table")
     args = ap.parse_args()
     out, log = Path(args.out), Path(args.log)
     out.mkdir(parents=True, exist_ok=True)
@@ -74,7 +80,9 @@ def main() -> None:
             for k in range(args.seeds) if (s, args.method, k, _column({"sensor": sensor,
                                                                     "map": _map(sensor)}))
             not in done]  # fmt: skip
-    with ThreadPoolExecutor(args.jobs) as pool, log.open("a") as f:
+    if args.table_only:
+        jobs = []
+    with ThreadPoolExecutor(max(1, args.jobs)) as pool, log.open("a") as f:
         # recorded as each run ends, so an interrupted sweep keeps every finished run
         for fut in as_completed([pool.submit(one, *j, out) for j in jobs]):
             r = fut.result()
@@ -82,12 +90,16 @@ def main() -> None:
             f.flush()
             print(r, flush=True)
     rows = [json.loads(x) for x in log.read_text().splitlines()]
-    columns = [c for c in ("camera", "camera, known map", "primitives")
-               if any(_column(r) == c for r in rows)]  # fmt: skip
+    for extra in args.beside:  # earlier runs shown beside, read only
+        rows += [json.loads(x) for x in Path(extra).read_text().splitlines()]
+    order = ("camera", "camera, map without shadows", "camera, known map", "primitives")
+    columns = [c for c in order if any(_column(r) == c for r in rows)]
     body = table(rows, args.scenes, columns, args.method)
     print("\n" + body)
     if args.report:
-        head = _HEAD.format(log=log, seeds=args.seeds - 1, scenes=", ".join(args.scenes))
+        beside = "".join(f", `{b}`" for b in args.beside)
+        head = _HEAD.format(log=log, seeds=args.seeds - 1, scenes=", ".join(args.scenes),
+                            beside=beside)  # fmt: skip
         update_section(args.report, "bench-camera", head + body, "Results")
 
 
@@ -98,8 +110,10 @@ the same runs with full knowledge of the surfaces (`--sensor primitives`) in {sc
 0 up to {seeds} (each success cell counts the runs that ran), lockstep; clearance = the smallest
 robot-obstacle distance of a run as MuJoCo judges the true geometry. `camera`: forces, plans and
 the agents' clearance cost from the cameras alone (the frames' cloud and distance map);
-`camera, known map`: the earlier runs (2026-12-15) whose plans and clearance cost read the
-primitives. Runs: `{log}`.
+`camera, map without shadows`: the same before shadows (2026-12-19; its dynamic2 runs with movers,
+stopped after 6); `camera, known map`: the runs of 2026-12-15, whose plans and clearance cost
+read the primitives. A cell counts the runs that ran (stopped sweeps show fewer than 10). Runs:
+`{log}`{beside}.
 
 """
 

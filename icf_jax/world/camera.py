@@ -41,7 +41,7 @@ import mujoco
 import numpy as np
 
 from .cloud import PointCloud, cloud_from_points, empty_cloud
-from .distance_map import MAP_CELL, Rays, build_distance_map, robot_map_box
+from .distance_map import MAP_CELL, SHADOW, Rays, build_distance_map, robot_map_box
 from .mujoco_scene import obstacle_spec
 from .obstacles import Obstacle, ObstacleError
 from .scene import World, with_fixed_cloud
@@ -163,6 +163,7 @@ class DepthSensor:
         cluster_radius: float | None = None,
         associate: float = 0.15,
         map_cell: float = MAP_CELL,
+        shadow: float = SHADOW,
         seed: int = 0,
     ):
         if not cameras:
@@ -178,6 +179,7 @@ class DepthSensor:
         self.cluster_radius = cluster_radius or max(0.05, 3 * pitch * 1.5)
         self.associate = associate
         self.map_cell = map_cell
+        self.shadow = shadow  # m behind a still hit that the map counts as occupied (0: none)
         self._box: tuple | None = None  # the robot's distance-map grid, on the first frame
         self.rng = np.random.default_rng(seed)
         spec, self._mocap_names = obstacle_spec(self.obstacles)
@@ -269,6 +271,7 @@ class DepthSensor:
             num_movers=self.max_obstacles,
             t0=t,
             rays=self._rays_of(f),
+            shadow=self.shadow,
             dtype=dtype,
         )
         sensed = with_fixed_cloud(world, cloud, max_candidates=CANDIDATES)

@@ -22,7 +22,8 @@ of the system reads the scene's primitives; the MuJoCo judge alone does).
   Without shadows the map was optimistic by more than 1 cm in 83-86 % of the configurations
   within 10 cm of the obstacles of the paper-scale static1, static2 and complex (the wall's
   hidden robot-side face, the ball's far side), with them in 24-32 % (and pessimistic by more
-  than 5 cm in 15-22 %; 1,500 random configurations per scene, 2026-12-19). Farther behind or
+  than 5 cm in 15-22 %; 1,500 random configurations per scene, 2026-12-19,
+  ``scripts/camera_map_check.py``). Farther behind or
   out of every view, space counts as free, as in MoveIt's occupancy maps.
 
 :func:`map_distance` (jitted, at any time) and its NumPy twin for the planner's worker
