@@ -41,13 +41,20 @@ def random_configurations(n: int) -> None:
         ends = np.stack([sc.q_start, sc.q_goal])
         for shadow in (0.3, 0.0):
             cams = cameras_from_names(DEFAULT_CAMERAS)
-            sensor_map = DepthSensor(sc.obstacles, cams, shadow=shadow).sensed(world, t).distance
+            sensor_map = _sensed(DepthSensor(sc.obstacles, cams, shadow=shadow), world, t)
             err = (MapValidity(sc.robot, sensor_map).clearance_batch(qs) - exact)[near]
             end = MapValidity(sc.robot, sensor_map).clearance_batch(ends)
             print(f"{name:9s} shadow {shadow:.1f} m: {near.sum()} configurations within 10 cm; "
                   f"optimistic > 1 cm {np.mean(err > 0.01):.0%}, pessimistic > 5 cm "
                   f"{np.mean(err < -0.05):.0%}; start/goal map clearance {np.round(end, 4)} "
                   f"(true {np.round(truth.clearance_batch(ends), 4)})")  # fmt: skip
+
+
+def _sensed(sensor: DepthSensor, world, t: float):
+    """The distance map of ``sensor``'s frame at ``t``."""
+    distance = sensor.sensed(world, t).distance
+    assert distance is not None
+    return distance
 
 
 def recorded(folders: list[str]) -> None:
@@ -59,7 +66,7 @@ def recorded(folders: list[str]) -> None:
         k = int(np.argmin(tr["clearance"]))
         t = float(tr["t"][k])
         sensor = DepthSensor(sc.obstacles, cameras_from_names(DEFAULT_CAMERAS), seed=seed)
-        sensed = sensor.sensed(build_world(sc), t).distance
+        sensed = _sensed(sensor, build_world(sc), t)
         steps = [max(0, k - 10), k]
         truth = SphereValidity(sc.robot, obstacles_at(sc.obstacles, t))
         print(f"{folder}: t = {t:.2f} s, closest pair {res['closest_pair']}; judge "
