@@ -121,6 +121,7 @@ def test_no_point_in_the_grid_is_far_everywhere():
     assert float(np.min(np.asarray(dm.values))) > 1.0
 
 
+@pytest.mark.slow
 def test_map_validity_matches_the_exact_clearance_on_a_dense_cloud():
     """static2's surface at 1 cm: the map's clearance is within [-1 mm, +2 cm] of the exact one
     (the primitives' SDF) for configurations within 10 cm of the wall — the map never invents

@@ -83,6 +83,7 @@ def test_unknown_geom_kind_and_bad_tolerance_are_named():
         cover_spec(_one_geom('<geom type="box" size="1 1 0.001"/>'), 1e-4)
 
 
+@pytest.mark.slow
 def test_ur5e_is_the_published_kinematics_with_generated_spheres():
     """At zero the tool tip is where UR's DH parameters put the flange plus the 12 cm tool; every
     collision geom of the loaded model is a sphere; six joints at pi rad/s."""
@@ -97,6 +98,7 @@ def test_ur5e_is_the_published_kinematics_with_generated_spheres():
     assert all(mj.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE for g in colliding)
 
 
+@pytest.mark.slow
 def test_a_scenario_posed_for_the_ur5e_reaches_the_same_poses():
     """static1 for the UR5e: its start configuration puts the tool where the Panda's start put
     the hand, its goal configuration reaches the goal pose; both free and inside the limits."""
