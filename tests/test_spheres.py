@@ -116,3 +116,21 @@ def test_a_scenario_posed_for_the_ur5e_reaches_the_same_poses():
     assert ij.for_robot(sc, sc.robot) is sc
     with pytest.raises(ij.RobotModelError, match="unknown robot 'ur10'"):
         ij.robot_source("ur10")
+
+
+@pytest.mark.slow
+def test_random_problems_for_the_ur5e_are_its_own_and_free():
+    """The generator makes problems for the UR5e (``icf bench random --robot ur5e``): six-joint
+    start and goal within its limits, free of the obstacles by the judge at t = 0."""
+    from icf_jax.world.generator import random_scenario
+    from icf_jax.world.mujoco_scene import Judge
+
+    ur = ij.ur5e_source()
+    model = ur.model()
+    for seed in range(2):
+        sc = random_scenario(seed, robot=ur)
+        judge = Judge(ur, sc.obstacles)
+        for q in (sc.q_start, sc.q_goal):
+            assert len(q) == 6
+            assert np.all(q >= np.asarray(model.q_lower)) and np.all(q <= np.asarray(model.q_upper))
+            assert judge.clearance(np.asarray(q), 0.0).distance > 0

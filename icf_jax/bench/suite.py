@@ -105,18 +105,26 @@ def _check_methods(methods: Sequence[str]) -> None:
 
 # -- randomized suite ---------------------------------------------------------------------------
 @functools.lru_cache(maxsize=8)
-def _random_scenario(seed: int, time_limit: float):
+def _random_scenario(seed: int, time_limit: float, robot: str | None = None):
+    from ..robot.source import robot_source
     from ..world.generator import random_scenario
 
-    return random_scenario(seed, time_limit=time_limit)
+    source = None if robot is None else robot_source(robot)
+    return random_scenario(seed, time_limit=time_limit, robot=source)
 
 
 def _random_job(
-    method: str, problem: str, seed: int, time_limit: float, budget: float, refine: int
+    method: str,
+    problem: str,
+    seed: int,
+    time_limit: float,
+    budget: float,
+    refine: int,
+    robot: str | None = None,
 ) -> dict[str, Any]:
-    scenario = _random_scenario(int(problem.removeprefix("random")), time_limit)
+    scenario = _random_scenario(int(problem.removeprefix("random")), time_limit, robot)
     record = run_method(method, scenario, seed, budget, refine)
-    record.update(problem=problem, family="random")
+    record.update(problem=problem, family="random", robot=robot)
     return record
 
 
@@ -130,21 +138,32 @@ def bench_random(
     budget: float = 0.5,
     backend: Backend = LOCAL,
     refine: int = 0,
+    robot: str | None = None,
 ) -> dict[str, Any]:
     """Run (or resume) the randomized suite and write ``random.md``/``random.json``; with
-    ``refine`` the agent planners refine their best agent (methods recorded as ``M+refineN``)."""
+    ``refine`` the agent planners refine their best agent (methods recorded as ``M+refineN``);
+    ``robot``: an embedded robot's name to generate the problems for (default: the Panda)."""
     if n < 1:
         raise ValueError(f"--n must be >= 1, got {n}")
     _check_methods(methods)
+    if robot is not None:
+        from ..robot.source import robot_source
+
+        robot_source(robot)  # an unknown name: one message before any run starts
     out = Path(out)
     log = RunLog(out / "runs.jsonl")
+    others = sorted({str(r.get("robot")) for r in log.records} - {str(robot)})
+    if others:
+        raise ValueError(f"{out} holds runs of robot {others[0]}, not {robot}; use another --out")
     done = log.done()
     problems = [f"random{seed + i}" for i in range(n)]
     # problem-major order: with several workers, the methods of one problem run side by side
     label = {m: f"{m}+refine{refine}" if refine else m for m in methods}
     jobs = [(m, p, 0) for p in problems for m in methods if (label[m], p, 0) not in done]
     t0 = time.perf_counter()
-    job = functools.partial(_random_job, time_limit=time_limit, budget=budget, refine=refine)
+    job = functools.partial(
+        _random_job, time_limit=time_limit, budget=budget, refine=refine, robot=robot
+    )
     run_jobs(jobs, job, log, backend=backend, desc="bench random")
     wanted = set(label.values()) | set(methods)
     records = [r for r in log.records if r["problem"] in problems and r["method"] in wanted]
@@ -153,6 +172,7 @@ def bench_random(
         f"icf bench random --n {n} --seed {seed} --methods {' '.join(methods)} "
         f"--time-limit {time_limit} {backend.describe()}"
         + (f" --refine {refine}" if refine else "")
+        + (f" --robot {robot}" if robot else "")
     )
     report = {**run_report(command, t0, records), "rows": rows}
     atomic_write_text(out / "random.md", markdown(rows) + "\n")

@@ -35,6 +35,10 @@ def add(sub) -> None:
     )
     add_profile_option(table)
     rnd = suites.add_parser("random", help="randomized scenarios from the generator")
+    rnd.add_argument(
+        "--robot",
+        help="an embedded robot to generate the problems for: panda or ur5e (default: the Panda)",
+    )
     rnd.add_argument("--n", type=integer(1), default=200, help="number of scenarios")
     rnd.add_argument("--seed", type=integer(0), default=0, help="first generator seed")
     rnd.add_argument("--time-limit", type=seconds(3600), default=60.0, help="per run [s]")
@@ -166,6 +170,7 @@ def _bench(args: argparse.Namespace) -> int:
             budget=args.budget,
             backend=backend,
             refine=args.refine,
+            robot=args.robot,
         )
         print(markdown(report["rows"]))
     else:
