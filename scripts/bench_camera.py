@@ -29,7 +29,8 @@ def one(scene: str, method: str, seed: int, sensor: str, out: Path) -> dict:
            str(seed), "--sensor", sensor, "--out", str(folder), "--quiet"]  # fmt: skip
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    if proc.returncode not in (0, 1):
+    # exit 1 is also Python's code for an uncaught exception: no result.json then
+    if proc.returncode not in (0, 1) or not (folder / "result.json").is_file():
         return {"scene": scene, "method": method, "seed": seed, "sensor": sensor,
                 "error": proc.stderr.strip().splitlines()[-1:]}  # fmt: skip
     res = json.loads((folder / "result.json").read_text())
