@@ -116,9 +116,10 @@ def build_distance_map(
     m_pos, m_vel = np.full((num_movers, 3), 1e3), np.zeros((num_movers, 3))
     m_rad = np.full(num_movers, -np.inf)
     o = np.asarray(origin, dtype=np.float64)
-    behind, hidden = np.zeros((len(pts), 0, 3)), np.zeros((len(pts), 0), dtype=bool)
+    still = ~moving
+    extra = None
     if rays is not None and shadow > 0:
-        behind, hidden = _shadow_samples(rays, pts, o, cell, dims, shadow)
+        extra = _shadow_cells(rays, pts, still, o, cell, dims, shadow)
     if moving.any():
         if labels is None or num_movers < 1:
             raise ValueError("moving points need cluster labels and num_movers >= 1")
@@ -129,8 +130,6 @@ def build_distance_map(
             centre = _centre(pts[sel])
             m_pos[k], m_vel[k] = centre, vel[sel].mean(axis=0)
             m_rad[k] = np.linalg.norm(pts[sel] - centre, axis=1).max()
-    still = ~moving
-    extra = np.unique(_cells(behind[still][hidden[still]], o, cell, dims))
     values = _grid_values(pts[still], o, cell, dims, extra)
     return DistanceMap(
         values=jnp.asarray(values, dtype),
@@ -189,11 +188,12 @@ def _centre(pts: np.ndarray) -> np.ndarray:
     return mean + sol[:3] if np.linalg.norm(sol[:3]) <= width else mean
 
 
-def _shadow_samples(
-    rays: Rays, pts: np.ndarray, o: np.ndarray, cell: float, dims, shadow: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Samples (m, k, 3) every half cell up to ``shadow`` behind each point along its ray, and
-    which of them lie in the grid in a cell no ray passed through (m, k)."""
+def _shadow_cells(
+    rays: Rays, pts: np.ndarray, still: np.ndarray, o: np.ndarray, cell: float, dims, shadow: float
+) -> np.ndarray:
+    """Flat indices of the cells up to ``shadow`` behind the ``still`` points along their rays
+    (sampled every half cell) that no ray passed through; every ray (moving hits and misses too)
+    carves free space."""
     step = cell / 2
     v = pts - rays.point_origin
     r = np.linalg.norm(v, axis=1)
@@ -206,11 +206,9 @@ def _shadow_samples(
         misses = _along(rays.miss_origin, m, np.zeros(len(m)), rays.miss_length, step)
         seen[_cells(misses, o, cell, dims)] = True
     k = max(1, math.ceil(shadow / step))
-    behind = pts[:, None] + (step * np.arange(1, k + 1))[None, :, None] * d[:, None]
-    inside, flat = _inside(behind.reshape(-1, 3), o, cell, dims)
-    hidden = np.zeros(inside.shape, dtype=bool)
-    hidden[inside] = ~seen[flat]
-    return behind, hidden.reshape(len(pts), k)
+    behind = pts[still, None] + (step * np.arange(1, k + 1))[None, :, None] * d[still, None]
+    cells = np.unique(_cells(behind.reshape(-1, 3), o, cell, dims))
+    return cells[~seen[cells]]
 
 
 def _grid_values(
