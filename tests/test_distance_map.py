@@ -13,11 +13,13 @@ from icf_jax.global_planning.ompl_plan import PlanRequest, plan
 from icf_jax.global_planning.validity import MapValidity, SphereValidity, map_distance_np
 from icf_jax.world.cloud import cloud_at, sample_surface
 from icf_jax.world.distance_map import (
+    EXACT_BAND,
     MAP_CELL,
-    Rays,
+    View,
     build_distance_map,
     map_distance,
     robot_map_box,
+    seen_free,
 )
 from icf_jax.world.obstacles import Obstacle
 from icf_jax.world.scene import build_world
@@ -29,33 +31,44 @@ def _brute(points, x):
     return np.min(np.linalg.norm(x[:, None] - points[None], axis=-1), axis=1)
 
 
-def test_values_at_cell_centres_are_distances_to_a_near_point():
-    """At a cell centre the value is the exact distance to the mean point of the nearest occupied
-    cell: never below the nearest point's distance, and above it by at most the voxel's extent."""
+def test_cells_hold_their_nearest_points_and_queries_err_low():
+    """Within the exact band a cell holds the point nearest to its centre (brute force agrees);
+    a query's distance is at most a few mm above the brute-force nearest-point distance (the
+    tangent-plane estimates err low, by much for isolated points, not high); beyond the band a
+    cell holds a point of the nearest occupied cell."""
     rng = np.random.default_rng(0)
-    points = rng.uniform(-0.4, 0.4, (40, 3))
+    points = rng.uniform(-0.4, 0.4, (400, 3))
     dm = build_distance_map(points, ORIGIN, CELL, DIMS, dtype=jnp.float64)
     i = rng.integers(0, 20, (300, 3))
     centres = np.asarray(ORIGIN) + (i + 0.5) * CELL
-    got = np.asarray(dm.values)[tuple(i.T)]
-    exact = _brute(points, centres)
-    assert np.all(got >= exact - 1e-9)
-    assert np.all(got <= exact + np.sqrt(3) * CELL + 1e-9)
-    # with one point per cell far apart, the representative is the point: exact
+    band = _brute(points, centres) < EXACT_BAND - CELL
+    assert band.mean() > 0.4
+    held = np.linalg.norm(np.asarray(dm.near)[tuple(i.T)] - centres, axis=1)
+    np.testing.assert_allclose(held[band], _brute(points, centres)[band])
+    assert np.all(held >= _brute(points, centres) - 1e-12)
+    x = rng.uniform(-0.4, 0.4, (500, 3))
+    got, exact = map_distance_np(dm, x), _brute(points, x)
+    assert np.all(got >= 0.0) and np.max(got - exact) < 5e-3
+    # one point: every cell holds it, and a query's estimate (a plane through it, normal toward
+    # a cell centre within a cell's diagonal of the query) errs low by a second-order term
     lone = np.array([[0.013, -0.21, 0.3]])
     dm1 = build_distance_map(lone, ORIGIN, CELL, DIMS, dtype=jnp.float64)
-    np.testing.assert_allclose(np.asarray(dm1.values)[tuple(i.T)], _brute(lone, centres))
+    np.testing.assert_allclose(np.asarray(dm1.near).reshape(-1, 3), np.tile(lone, (8000, 1)))
+    low = _brute(lone, x) - map_distance_np(dm1, x)
+    assert np.all(low >= -1e-12) and np.all(low <= 1.5 * CELL**2 / _brute(lone, x))
 
 
 def test_plane_distance_is_exact_between_cells_and_jax_matches_numpy():
-    """A dense plane z = 0.1: the trilinear value at any height above it is the height (a
-    planar distance is linear, so interpolation adds nothing), in JAX and NumPy alike."""
-    g = np.linspace(-0.45, 0.45, 91)
-    points = np.stack([*np.meshgrid(g, g, indexing="ij"), np.full((91, 91), 0.1)], -1)
+    """A plane z = 0.1 sampled every 1 cm, under every cell centre: the distance at any height
+    above it within the exact band is the height; beyond it within half a cell; JAX = NumPy."""
+    g = np.linspace(-0.445, 0.445, 90)
+    points = np.stack([*np.meshgrid(g, g, indexing="ij"), np.full((90, 90), 0.1)], -1)
     dm = build_distance_map(points.reshape(-1, 3), ORIGIN, CELL, DIMS, dtype=jnp.float64)
     rng = np.random.default_rng(1)
-    x = np.column_stack([rng.uniform(-0.3, 0.3, (200, 2)), rng.uniform(0.15, 0.4, 200)])
-    np.testing.assert_allclose(map_distance_np(dm, x), x[:, 2] - 0.1, atol=2e-3)
+    x = np.column_stack([rng.uniform(-0.3, 0.3, (200, 2)), rng.uniform(0.12, 0.4, 200)])
+    got, inner = map_distance_np(dm, x), x[:, 2] - 0.1 < EXACT_BAND - CELL
+    np.testing.assert_allclose(got[inner], x[inner, 2] - 0.1, atol=1e-9)
+    assert np.all(got >= x[:, 2] - 0.1 - 1e-9) and np.all(got <= x[:, 2] - 0.1 + CELL / 2)
     np.testing.assert_allclose(np.asarray(map_distance(dm, jnp.asarray(x))), map_distance_np(dm, x))
     # outside the grid: clamped to the border cells, never NaN
     far = np.array([[5.0, 0.0, 0.3], [0.0, -7.0, -3.0]])
@@ -91,41 +104,76 @@ def test_a_moving_cluster_is_a_sphere_moving_at_its_velocity():
     np.testing.assert_allclose(map_distance_np(dm, x), np.asarray(map_distance(dm, jnp.asarray(x))))
 
 
-def test_shadows_fill_what_a_surface_hides_unless_a_ray_saw_through():
-    """A plane x = 0 seen from x = -1: cells up to the shadow depth behind it are occupied (the
-    map is ~0 there, the plane-only map says 0.2 m), and a ray that passed through one frees it."""
+def _view(pos, target, width, height, fov_y, depth_of):
+    """A pinhole depth image from ``pos`` looking at ``target`` whose pixel ranges are
+    ``depth_of(directions)``."""
+    from icf_jax.world.camera import Camera
+
+    cam = Camera("v", pos, target, width=width, height=height, fov_y=fov_y)
+    rays = cam.rays()
+    tan_h = np.tan(np.radians(fov_y) / 2)
+    return View(np.asarray(pos, float), cam.axes(), (tan_h * width / height, tan_h),
+                depth_of(rays).reshape(height, width))  # fmt: skip
+
+
+def test_shadows_fill_what_a_surface_hides_unless_a_view_saw_it_free():
+    """A plane x = 0 (|y|, |z| <= 0.2) seen from x = -1: space up to the shadow depth behind it
+    is occupied (the map is ~0 there, the plane-only map says 0.2 m); a second camera above that
+    sees the floor far below frees what its pixels saw through, but not what the plane hides from
+    it or what lies behind its own hits."""
     g = np.linspace(-0.2, 0.2, 41)
     yz = np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2)
     points = np.column_stack([np.zeros(len(yz)), yz])
-    eye = np.tile([-1.0, 0.0, 0.0], (len(points), 1))
-    none = np.zeros((0, 3))
-    rays = Rays(eye, none, none, np.zeros(0))
+
+    def plane_range(eye):  # the plane's range along each ray from eye (3 m where it misses)
+        def of(d):
+            s = -eye[0] / np.where(np.abs(d[:, 0]) > 1e-9, d[:, 0], 1e-9)
+            hit = eye[None] + s[:, None] * d
+            ok = (s > 0) & (np.abs(hit[:, 1]) <= 0.2) & (np.abs(hit[:, 2]) <= 0.2)
+            return np.where(ok, s, 3.0)
+
+        return of
+
+    eye = np.array([-1.0, 0.0, 0.0])
+    front = _view(eye, (0.0, 0.0, 0.0), 64, 48, 40.0, plane_range(eye))
+    by = np.zeros(len(points), int)
     behind = np.array([[0.2, 0.0, 0.0]])
     plain = build_distance_map(points, ORIGIN, CELL, DIMS, dtype=jnp.float64)
-    shaded = build_distance_map(points, ORIGIN, CELL, DIMS, rays=rays, shadow=0.3,
-                                dtype=jnp.float64)  # fmt: skip
+    shaded = build_distance_map(points, ORIGIN, CELL, DIMS, views=[front], seen_by=by,
+                                shadow=0.3, dtype=jnp.float64)  # fmt: skip
     assert map_distance_np(plain, behind)[0] > 0.19
-    assert map_distance_np(shaded, behind)[0] < 0.03
-    # in front of the plane nothing changes: the rays passed there
-    front = np.array([[-0.2, 0.05, -0.05]])
-    np.testing.assert_allclose(map_distance_np(shaded, front), map_distance_np(plain, front))
-    # a ray from above that passed through (0.21, 0.01, 0) and hit nothing frees its cells
-    down = Rays(eye, np.array([[0.21, 0.01, 0.45]]), np.array([[0.0, 0.0, -1.0]]), np.array([0.9]))
-    seen = build_distance_map(points, ORIGIN, CELL, DIMS, rays=down, shadow=0.3,
-                              dtype=jnp.float64)  # fmt: skip
-    assert np.asarray(seen.values)[14, 10, 10] > 0.02  # the cell it crossed, now free
+    # (inside a filled volume the 8 nearest cells' points are their own centres: within half
+    # a cell's diagonal)
+    assert map_distance_np(shaded, behind)[0] <= np.sqrt(3) * CELL / 2 + 1e-9
+    # in front of the plane nothing changes: the camera saw it free
+    ahead = np.array([[-0.2, 0.05, -0.05]])
+    np.testing.assert_allclose(map_distance_np(shaded, ahead), map_distance_np(plain, ahead))
+    # a camera high above looking down (its rays miss the plane but for its top edge) sees
+    # behind the plane free
+    top_eye = np.array([0.15, 0.0, 1.0])
+    top = _view(top_eye, (0.15, 0.0, 0.0), 64, 48, 40.0, plane_range(top_eye))
+    seen = build_distance_map(points, ORIGIN, CELL, DIMS, views=[front, top], seen_by=by,
+                              shadow=0.3, dtype=jnp.float64)  # fmt: skip
+    assert map_distance_np(seen, behind)[0] > 0.1
+    # the free test itself: a point is free only where a view's four pixels all range beyond it
+    assert seen_free([front], np.array([[-0.5, 0.0, 0.0]]))[0]
+    assert not seen_free([front], np.array([[0.05, 0.0, 0.0]]))[0]  # behind the plane
+    assert not seen_free([front], np.array([[-0.5, 0.0, 5.0]]))[0]  # outside the image
+    assert not seen_free([front], np.array([[-2.0, 0.0, 0.0]]))[0]  # behind the camera
+    with pytest.raises(ValueError, match="seen_by"):
+        build_distance_map(points, ORIGIN, CELL, DIMS, views=[front], shadow=0.3)
 
 
 def test_no_point_in_the_grid_is_far_everywhere():
     dm = build_distance_map(np.array([[9.0, 9.0, 9.0]]), ORIGIN, CELL, DIMS)
-    assert float(np.min(np.asarray(dm.values))) > 1.0
+    assert float(np.min(map_distance_np(dm, np.zeros((1, 3))))) > 1.0
 
 
 @pytest.mark.slow
 def test_map_validity_matches_the_exact_clearance_on_a_dense_cloud():
-    """static2's surface at 1 cm: the map's clearance is within [-1 mm, +2 cm] of the exact one
-    (the primitives' SDF) for configurations within 10 cm of the wall — the map never invents
-    contact, and it misses by at most the points' spacing and a voxel's bias."""
+    """static2's surface at 1 cm: the map's clearance is within [-3 cm, +5 mm] of the exact one
+    (the primitives' SDF) for configurations within 10 cm of the wall — optimistic by at most
+    half the points' spacing, pessimistic by the tangent planes' error at the wall's edges."""
     sc = ij.load_scenario("static2")
     world = build_world(sc, spacing=0.01)
     cloud = cloud_at(world.template, world.obstacles, 0.0)
@@ -139,7 +187,7 @@ def test_map_validity_matches_the_exact_clearance_on_a_dense_cloud():
     near = (a > 0) & (a < 0.1)
     assert near.sum() > 30
     err = b[near] - a[near]
-    assert err.min() > -1e-3 and err.max() < 0.02, (err.min(), err.max())
+    assert err.min() > -0.03 and err.max() < 5e-3, (err.min(), err.max())
     assert [sensed.valid(q) for q in qs[:50]] == list(b[:50] > 0.0)
 
 
@@ -191,7 +239,7 @@ def test_icf_requests_plans_in_the_sensed_map():
     planner.sense(sensed)
     request = planner.plan_request(state)
     assert request.obstacles == () and request.sensed is not None
-    np.testing.assert_array_equal(request.sensed.values, np.asarray(sensed.distance.values))
+    np.testing.assert_array_equal(request.sensed.near, np.asarray(sensed.distance.near))
     assert planner.pool.world.distance is sensed.distance
     planner.close()
     # the agents' clearance: the map's distance at MuJoCo's sphere centres, minus the radii

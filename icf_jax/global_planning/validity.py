@@ -27,6 +27,7 @@ import mujoco
 import numpy as np
 
 from ..robot.source import RobotSource
+from ..world.map_lookup import cell_estimate
 from ..world.obstacles import Motion, Obstacle
 from ..world.shapes import SHAPES
 
@@ -126,7 +127,7 @@ class MapSnapshot:
     """A sensed :class:`~icf_jax.world.distance_map.DistanceMap` at its frame's time, in NumPy
     (float64): what a plan request carries to the worker (picklable, no JAX)."""
 
-    values: np.ndarray  # (nx, ny, nz) [m]
+    near: np.ndarray  # (nx, ny, nz, 3) [m], float32 (the map's own precision: half the bytes)
     origin: tuple[float, float, float]
     cell: float
     mover_pos: np.ndarray  # (k, 3) [m]
@@ -136,7 +137,7 @@ class MapSnapshot:
     def of(cls, dm: Any) -> MapSnapshot:
         """The snapshot of a map (a ``DistanceMap``, on any device, or a snapshot)."""
         return cls(
-            np.asarray(dm.values, dtype=np.float64),
+            np.asarray(dm.near, dtype=np.float32),
             tuple(float(x) for x in dm.origin),  # type: ignore[arg-type]
             float(dm.cell),
             np.asarray(dm.mover_pos, dtype=np.float64).reshape(-1, 3),
@@ -148,27 +149,25 @@ def map_distance_np(dm: Any, x: np.ndarray) -> np.ndarray:
     """:func:`~icf_jax.world.distance_map.map_distance` at the frame's time in NumPy (float64),
     of a :class:`MapSnapshot` or a ``DistanceMap`` at points ``x`` (m, 3) [m]: (m,), for the
     planner's validity (a snapshot: movers where the frame saw them; no jaxtyping here, whose
-    array types import JAX). A
-    validity check queries ~60 points, so per-call overhead is its cost: the weights of the 8
-    corners as one outer product and the corners as one gather through flat indices."""
-    v = np.asarray(dm.values, dtype=np.float64)
-    n = np.array(v.shape)
-    u = (np.asarray(x, dtype=np.float64).reshape(-1, 3) - dm.origin) / dm.cell - 0.5
-    i0 = np.minimum(np.maximum(np.floor(u), 0), n - 2)
-    f = np.minimum(np.maximum(u - i0, 0.0), 1.0)
-    g = np.stack([1.0 - f, f], axis=1)  # (m, 2, 3): weight of the lower / upper corner per axis
-    w = (g[:, :, None, None, 0] * g[:, None, :, None, 1] * g[:, None, None, :, 2]).reshape(-1, 8)
+    array types import JAX). A validity check queries ~60 points, so per-call overhead is its
+    cost: the 8 cells around each query as one gather through flat indices."""
+    near = np.asarray(dm.near)
+    n = np.array(near.shape[:3])
+    xs = np.asarray(x, dtype=np.float64).reshape(-1, 3)
+    u = (xs - dm.origin) / dm.cell - 0.5
+    i0 = np.minimum(np.maximum(np.floor(u), 0), n - 2).astype(np.int64)
     s0, s1 = n[1] * n[2], n[2]
-    base = i0 @ np.array([s0, s1, 1.0])
+    base = i0 @ np.array([s0, s1, 1])
     offsets = np.array([a * s0 + b * s1 + c for a in (0, 1) for b in (0, 1) for c in (0, 1)])
-    corners = v.reshape(-1)[base.astype(np.int64)[:, None] + offsets]  # (m, 8)
-    grid = np.einsum("mc,mc->m", w, corners)
+    p = near.reshape(-1, 3)[base[:, None] + offsets]  # (m, 8, 3)
+    corner = np.array([(a, b, c) for a in (0, 1) for b in (0, 1) for c in (0, 1)])
+    centres = np.asarray(dm.origin) + (i0[:, None] + corner[None] + 0.5) * dm.cell
+    grid = np.min(cell_estimate(centres, p, xs[:, None], dm.cell, np), axis=1)
     radius = np.asarray(dm.mover_radius, dtype=np.float64)
     if not np.isfinite(radius).any():
         return grid
     live = np.isfinite(radius)
     centres = np.asarray(dm.mover_pos, dtype=np.float64)[live]
-    xs = np.asarray(x, dtype=np.float64).reshape(-1, 3)
     d = np.linalg.norm(xs[:, None] - centres[None], axis=-1) - radius[live][None]
     return np.minimum(grid, d.min(axis=1))
 

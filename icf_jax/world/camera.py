@@ -41,7 +41,8 @@ import mujoco
 import numpy as np
 
 from .cloud import PointCloud, cloud_from_points, empty_cloud
-from .distance_map import MAP_CELL, SHADOW, Rays, build_distance_map, robot_map_box
+from .distance_map import MAP_CELL, SHADOW, View, build_distance_map, robot_map_box
+from .downsample import default_voxel, voxel_downsample
 from .mujoco_scene import obstacle_spec
 from .obstacles import Obstacle, ObstacleError
 from .scene import World, with_fixed_cloud
@@ -58,8 +59,10 @@ class Camera:
     name: str
     pos: tuple[float, float, float]
     target: tuple[float, float, float]  # the point it looks at (image up: world +z)
-    width: int = 64
-    height: int = 48
+    # 160 x 120 px: points ~1 cm apart at 1.2 m, so the map misses an edge by less than a
+    # finger's radius (64 x 48 left the fingers 2-3 cm of unseen wall edge)
+    width: int = 160
+    height: int = 120
     fov_y: float = 58.0  # vertical field of view (a RealSense D435's depth: 58 x 87 deg)
     noise: float = 0.002  # std of the range noise
     rate: float = 15.0
@@ -146,8 +149,9 @@ class Frame:
     obstacle: np.ndarray  # (n,) index of the obstacle each ray hit (ground truth, for tests)
     true_normals: np.ndarray  # (n, 3) MuJoCo's surface normals at the noise-free hits (tests)
     velocities: np.ndarray  # (n, 3) [m/s], the hit obstacle's at t
-    misses: np.ndarray | None = None  # (k, 3) unit directions of the rays that hit nothing
-    miss_camera: np.ndarray | None = None  # (k,) their cameras
+    # per camera (height, width): the measured range [m] of each pixel, the camera's range
+    # where its ray hit nothing
+    depth: tuple[np.ndarray, ...] = ()
 
 
 class DepthSensor:
@@ -164,6 +168,7 @@ class DepthSensor:
         associate: float = 0.15,
         map_cell: float = MAP_CELL,
         shadow: float = SHADOW,
+        voxel: float | None = None,
         seed: int = 0,
     ):
         if not cameras:
@@ -180,6 +185,9 @@ class DepthSensor:
         self.associate = associate
         self.map_cell = map_cell
         self.shadow = shadow  # m behind a still hit that the map counts as occupied (0: none)
+        # m: the forces' cloud is downsampled to this voxel (None: the robot's median sphere
+        # radius, 0: not downsampled)
+        self.voxel = voxel
         self._box: tuple | None = None  # the robot's distance-map grid, on the first frame
         self.rng = np.random.default_rng(seed)
         spec, self._mocap_names = obstacle_spec(self.obstacles)
@@ -198,7 +206,7 @@ class DepthSensor:
         for i, ob in enumerate(self.obstacles):
             self.data.mocap_pos[self._mocap[i]] = ob.position_at(t)
         mujoco.mj_kinematics(self.mj, self.data)
-        pts, cams, obs, nrm, miss, miss_cam = [], [], [], [], [], []
+        pts, cams, obs, nrm, depth = [], [], [], [], []
         for c, (cam, rays) in enumerate(zip(self.cameras, self._rays, strict=True)):
             n = len(rays)
             geom = np.zeros(n, np.int32)
@@ -215,8 +223,9 @@ class DepthSensor:
             cams.append(np.full(int(hit.sum()), c))
             obs.append(self._geom_obstacle[geom[hit]])
             nrm.append(normal[hit])
-            miss.append(rays[~hit])
-            miss_cam.append(np.full(int((~hit).sum()), c))
+            image = np.full(n, cam.max_range)
+            image[hit] = measured
+            depth.append(image.reshape(cam.height, cam.width))
         obstacle = np.concatenate(obs)
         vel = np.zeros((len(obstacle), 3))
         if self.moving:
@@ -225,8 +234,7 @@ class DepthSensor:
                           for ob in self.obstacles])  # fmt: skip
             vel = v[obstacle] if len(obstacle) else vel
         return Frame(t, np.concatenate(pts), np.concatenate(cams), obstacle,
-                     np.concatenate(nrm), vel, np.concatenate(miss),
-                     np.concatenate(miss_cam))  # fmt: skip
+                     np.concatenate(nrm), vel, tuple(depth))  # fmt: skip
 
     def cloud(self, t: float, dtype=jnp.float32) -> PointCloud:
         """The segmented cloud of the frame at ``t``: estimated normals, associated cluster ids,
@@ -256,11 +264,11 @@ class DepthSensor:
         planner), of the same shapes every frame."""
         f = self.frame(t)
         dtype = world.model.dtype
-        cloud = self._segmented(f, dtype)
+        full = self._segmented(f, dtype)
         if self._box is None:
             self._box = robot_map_box(world.model, self.map_cell)
         origin, dims = self._box
-        labels = np.asarray(cloud.obstacle_id)[: len(f.points)]
+        labels = np.asarray(full.obstacle_id)[: len(f.points)]
         distance = build_distance_map(
             f.points,
             origin,
@@ -270,19 +278,25 @@ class DepthSensor:
             labels=labels,
             num_movers=self.max_obstacles,
             t0=t,
-            rays=self._rays_of(f),
+            views=self._views_of(f),
+            seen_by=f.camera,
             shadow=self.shadow,
             dtype=dtype,
         )
+        # the forces need no more than a point per sphere-sized voxel (the map keeps them all)
+        voxel = self.voxel if self.voxel is not None else default_voxel(world.model)
+        cloud = voxel_downsample(full, voxel) if voxel > 0 else full
         sensed = with_fixed_cloud(world, cloud, max_candidates=CANDIDATES)
         return sensed.replace(distance=distance)
 
-    def _rays_of(self, f: Frame) -> Rays:
-        """Where ``f``'s points were seen from and its rays that hit nothing (map shadows)."""
-        pos = np.asarray([c.pos for c in self.cameras], dtype=np.float64)
-        reach = np.asarray([c.max_range for c in self.cameras], dtype=np.float64)
-        assert f.misses is not None and f.miss_camera is not None
-        return Rays(pos[f.camera], pos[f.miss_camera], f.misses, reach[f.miss_camera])
+    def _views_of(self, f: Frame) -> tuple[View, ...]:
+        """``f``'s depth images with their cameras' poses and fields of view (map shadows)."""
+        views = []
+        for cam, image in zip(self.cameras, f.depth, strict=True):
+            tan_h = math.tan(math.radians(cam.fov_y) / 2)
+            views.append(View(np.asarray(cam.pos, np.float64), cam.axes(),
+                              (tan_h * cam.width / cam.height, tan_h), image))  # fmt: skip
+        return tuple(views)
 
     def _associate(self, points: np.ndarray, clusters: np.ndarray) -> np.ndarray:
         """Cluster labels renamed after the previous frame's: each cluster takes the label of

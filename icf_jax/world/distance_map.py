@@ -38,20 +38,27 @@ nothing recompiles.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 from scipy import ndimage
+from scipy.spatial import cKDTree
 
 from .._pytree import PyTree, static
 from ..robot.model import RobotModel
+from .map_lookup import cell_estimate
 from .neighbours import reach_bound
 
 # m: about a camera's point spacing (1-3 cm at 0.5-1.5 m for 64 x 48 px over 58 deg); the
 # Panda's grid is then 99**3 cells, one map in 0.16 s on 2 CPU cores (0.30 s at 2.5 cm)
 MAP_CELL = 0.03
+# m: cells nearer than this to a seen point hold their exactly nearest point (farther ones a
+# cell's mean point): the distances the robot's spheres need (radii 1-8 cm, the pre-planner's
+# margin, the agents' clearance cost) are exact to the points there
+EXACT_BAND = 0.15
 # m behind a seen surface, along the camera's ray, that counts as occupied where no ray passed:
 # at least the size of the paper-scale scenes' objects seen from one side (a 30 cm ball, a
 # 16 cm deep box)
@@ -64,7 +71,7 @@ class DistanceMap(PyTree):
     at constant velocity: at time t a mover is the ball of ``mover_radius`` about
     ``mover_pos + mover_vel (t - t0)`` (padding: radius -inf)."""
 
-    values: Float[Array, "nx ny nz"]
+    near: Float[Array, "nx ny nz 3"]  # [m] a point of the map nearest to each cell's centre
     mover_pos: Float[Array, "k 3"]  # [m] at t0
     mover_vel: Float[Array, "k 3"]  # [m/s]
     mover_radius: Float[Array, " k"]  # [m]
@@ -96,7 +103,8 @@ def build_distance_map(
     labels: np.ndarray | None = None,
     num_movers: int = 0,
     t0: float = 0.0,
-    rays: Rays | None = None,
+    views: Sequence[View] = (),
+    seen_by: np.ndarray | None = None,
     shadow: float = SHADOW,
     dtype=jnp.float32,
 ) -> DistanceMap:
@@ -106,9 +114,9 @@ def build_distance_map(
     cluster's mean point that holds all its points, at the cluster's mean velocity. With no still
     point inside the grid, every grid value is the grid's diagonal (nothing near).
 
-    ``rays``: where the points were seen from, for the shadows (module docstring): the grid
-    cells up to ``shadow`` [m] behind each still hit along its ray are occupied too, unless a
-    ray passed through them."""
+    ``views``: the cameras' depth images, and ``seen_by`` the view that saw each point, for the
+    shadows (module docstring): space up to ``shadow`` [m] behind each still hit along its ray
+    is occupied too, unless a view saw it free."""
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     moving = np.zeros(len(pts), dtype=bool)
     if velocities is not None:
@@ -118,8 +126,11 @@ def build_distance_map(
     o = np.asarray(origin, dtype=np.float64)
     still = ~moving
     extra = None
-    if rays is not None and shadow > 0:
-        extra = _shadow_cells(rays, pts, still, o, cell, dims, shadow)
+    if views and shadow > 0:
+        if seen_by is None or len(seen_by) != len(pts):
+            raise ValueError("shadows need seen_by: the view index of every point")
+        by = np.asarray(seen_by, dtype=np.int64)
+        extra = _shadow_samples(views, by[still], pts[still], cell, shadow)
     if moving.any():
         if labels is None or num_movers < 1:
             raise ValueError("moving points need cluster labels and num_movers >= 1")
@@ -130,9 +141,9 @@ def build_distance_map(
             centre = _centre(pts[sel])
             m_pos[k], m_vel[k] = centre, vel[sel].mean(axis=0)
             m_rad[k] = np.linalg.norm(pts[sel] - centre, axis=1).max()
-    values = _grid_values(pts[still], o, cell, dims, extra)
+    near = _nearest_points(pts[still], o, cell, dims, extra)
     return DistanceMap(
-        values=jnp.asarray(values, dtype),
+        near=jnp.asarray(near, dtype),
         mover_pos=jnp.asarray(m_pos, dtype),
         mover_vel=jnp.asarray(m_vel, dtype),
         mover_radius=jnp.asarray(m_rad, dtype),
@@ -142,14 +153,46 @@ def build_distance_map(
     )
 
 
-class Rays(NamedTuple):
-    """Where a frame's points were seen from: each point's camera position, and the rays that
-    hit nothing (origin, unit direction, length = the camera's range) [m]."""
+class View(NamedTuple):
+    """One camera's depth image, for the shadows' free-space test: the camera's position [m],
+    its axes (3 x 3, columns image right, image down, forward), the tangents of its half fields
+    of view (horizontal, vertical), and the measured range [m] along each pixel's ray (height x
+    width, row-major from the top left; the camera's range where the ray hit nothing)."""
 
-    point_origin: Float[np.ndarray, "m 3"]
-    miss_origin: Float[np.ndarray, "k 3"]
-    miss_direction: Float[np.ndarray, "k 3"]
-    miss_length: Float[np.ndarray, " k"]
+    pos: Float[np.ndarray, " 3"]
+    axes: Float[np.ndarray, "3 3"]
+    tan_half: tuple[float, float]
+    depth: Float[np.ndarray, "h w"]
+
+
+# m: a shadow sample counts as seen free by a view only if it lies this much nearer than every
+# surrounding pixel's measured range (the ranges' noise, 2 mm std, stays below it)
+FREE_TOLERANCE = 0.01
+
+
+def seen_free(views: Sequence[View], x: Float[np.ndarray, "m 3"]) -> np.ndarray:
+    """Which points ``x`` [m] some view saw free space at: projected into its image, nearer by
+    :data:`FREE_TOLERANCE` than the ranges of all four pixels around the projection (at a depth
+    edge the nearer surface's pixel keeps a point occupied, so free space is never claimed
+    between two rays that disagree)."""
+    free = np.zeros(len(x), dtype=bool)
+    for v in views:
+        h, w = v.depth.shape
+        local = (x - v.pos) @ v.axes  # (m, 3): right, down, forward
+        z = local[:, 2]
+        ahead = z > 1e-6
+        zs = np.where(ahead, z, 1.0)
+        col = (local[:, 0] / zs / v.tan_half[0] + 1) / 2 * w - 0.5
+        row = (local[:, 1] / zs / v.tan_half[1] + 1) / 2 * h - 0.5
+        c0, r0 = np.floor(col).astype(np.int64), np.floor(row).astype(np.int64)
+        inside = ahead & (c0 >= 0) & (c0 + 1 < w) & (r0 >= 0) & (r0 + 1 < h)
+        c0, r0 = np.where(inside, c0, 0), np.where(inside, r0, 0)
+        near = np.minimum(
+            np.minimum(v.depth[r0, c0], v.depth[r0, c0 + 1]),
+            np.minimum(v.depth[r0 + 1, c0], v.depth[r0 + 1, c0 + 1]),
+        )
+        free |= inside & (np.linalg.norm(x - v.pos, axis=1) < near - FREE_TOLERANCE)
+    return free
 
 
 def _inside(x: np.ndarray, o: np.ndarray, cell: float, dims) -> tuple[np.ndarray, np.ndarray]:
@@ -157,20 +200,6 @@ def _inside(x: np.ndarray, o: np.ndarray, cell: float, dims) -> tuple[np.ndarray
     idx = np.floor((x - o) / cell).astype(np.int64)
     inside = np.all((idx >= 0) & (idx < np.asarray(dims)), axis=1)
     return inside, np.ravel_multi_index(tuple(idx[inside].T), dims)
-
-
-def _cells(x: np.ndarray, o: np.ndarray, cell: float, dims) -> np.ndarray:
-    """Flat indices of the grid cells holding the points ``x`` (those inside the grid)."""
-    return _inside(x, o, cell, dims)[1]
-
-
-def _along(origin, direction, start, stop, step) -> np.ndarray:
-    """Samples ``step`` apart along each ray from ``start`` to ``stop`` [m] (rows may differ in
-    length; the padding samples repeat the ray's last one)."""
-    n = max(1, int(np.ceil(np.max(stop - start, initial=0.0) / step)) + 1)
-    s = start[:, None] + step * np.arange(n)[None]
-    s = np.minimum(s, np.maximum(stop, start)[:, None])
-    return (origin[:, None] + s[..., None] * direction[:, None]).reshape(-1, 3)
 
 
 def _centre(pts: np.ndarray) -> np.ndarray:
@@ -188,84 +217,82 @@ def _centre(pts: np.ndarray) -> np.ndarray:
     return mean + sol[:3] if np.linalg.norm(sol[:3]) <= width else mean
 
 
-def _shadow_cells(
-    rays: Rays, pts: np.ndarray, still: np.ndarray, o: np.ndarray, cell: float, dims, shadow: float
+def _shadow_samples(
+    views: Sequence[View], seen_by: np.ndarray, p: np.ndarray, cell: float, shadow: float
 ) -> np.ndarray:
-    """Flat indices of the cells up to ``shadow`` behind the ``still`` points along their rays
-    (sampled every half cell) that no ray passed through; every ray (moving hits and misses too)
-    carves free space."""
+    """Samples every half cell up to ``shadow`` [m] behind the points ``p``, along the ray from
+    the camera that saw each (``seen_by``: view indices), that no view saw free
+    (:func:`seen_free`): (k, 3) [m]."""
+    if not len(p):
+        return np.zeros((0, 3))
+    cams = np.stack([v.pos for v in views])
+    d = p - cams[seen_by]
+    d /= np.maximum(np.linalg.norm(d, axis=1), 1e-12)[:, None]
     step = cell / 2
-    v = pts - rays.point_origin
-    r = np.linalg.norm(v, axis=1)
-    d = v / np.maximum(r, 1e-12)[:, None]
-    seen = np.zeros(math.prod(dims), dtype=bool)  # passed through by a ray: free
-    hits = _along(rays.point_origin, d, np.zeros_like(r), np.maximum(r - cell, 0.0), step)
-    seen[_cells(hits, o, cell, dims)] = True
-    if len(rays.miss_length):
-        m = rays.miss_direction
-        misses = _along(rays.miss_origin, m, np.zeros(len(m)), rays.miss_length, step)
-        seen[_cells(misses, o, cell, dims)] = True
     k = max(1, math.ceil(shadow / step))
-    behind = pts[still, None] + (step * np.arange(1, k + 1))[None, :, None] * d[still, None]
-    cells = np.unique(_cells(behind.reshape(-1, 3), o, cell, dims))
-    return cells[~seen[cells]]
+    behind = (p[:, None] + (step * np.arange(1, k + 1))[None, :, None] * d[:, None]).reshape(-1, 3)
+    return behind[~seen_free(views, behind)]
 
 
-def _grid_values(
+def _nearest_points(
     pts: np.ndarray, o: np.ndarray, cell: float, dims, extra: np.ndarray | None = None
 ) -> np.ndarray:
+    """(nx, ny, nz, 3): for each cell, a point of ``pts`` and the shadow samples ``extra``
+    nearest to its centre — exactly (a k-d tree) for the cells within :data:`EXACT_BAND` of
+    them, beyond that the mean point of the nearest occupied cell (SciPy's exact EDT finds
+    it)."""
     inside, flat = _inside(pts, o, cell, dims)
-    if not len(flat) and (extra is None or not len(extra)):
-        return np.full(dims, cell * math.sqrt(sum(d * d for d in dims)))
-    # each occupied cell's representative: the mean of its points
-    count = np.bincount(flat, minlength=math.prod(dims)).astype(np.float64)
-    rep = np.stack(
-        [np.bincount(flat, pts[inside, a], minlength=len(count)) for a in range(3)], axis=-1
-    )
-    occupied = count > 0
-    rep[occupied] = rep[occupied] / count[occupied, None]
+    both, both_flat = pts[inside], flat
+    if extra is not None and len(extra):
+        e_in, e_flat = _inside(extra, o, cell, dims)
+        both, both_flat = np.concatenate([both, extra[e_in]]), np.concatenate([flat, e_flat])
     centres = [o[a] + (np.arange(dims[a]) + 0.5) * cell for a in range(3)]
     grid = np.stack(np.meshgrid(*centres, indexing="ij"), axis=-1).reshape(-1, 3)
-    if extra is not None and len(extra):  # shadow cells: represented by their centres
-        fill = extra[~occupied[extra]]
-        rep[fill] = grid[fill]
-        occupied[fill] = True
+    if not len(both):  # nothing seen: a point far beyond the grid's corner
+        return np.broadcast_to(o + 10 * cell * np.asarray(dims), (*dims, 3)).copy()
+    # an occupied cell's mean point: of its hits, or of its shadow samples where it has no hit
+    # (samples behind a hit would pull the mean off the surface)
+    hit = np.bincount(flat, minlength=math.prod(dims)) > 0
+    keep = hit[both_flat] == (np.arange(len(both)) < len(flat))
+    count = np.bincount(both_flat[keep], minlength=len(hit)).astype(np.float64)
+    rep = np.stack([np.bincount(both_flat[keep], both[keep, a], minlength=len(hit)).astype(float)
+                    for a in range(3)], -1)  # fmt: skip
+    occupied = count > 0
+    rep[occupied] /= count[occupied, None]
     free = ~occupied.reshape(dims)
     nearest = ndimage.distance_transform_edt(free, return_distances=False, return_indices=True)
-    nearest_flat = np.ravel_multi_index(tuple(nearest), dims).reshape(-1)
-    return np.linalg.norm(grid - rep[nearest_flat], axis=-1).reshape(dims)
+    near = rep[np.ravel_multi_index(tuple(nearest), dims).reshape(-1)]
+    band = np.linalg.norm(grid - near, axis=1) < EXACT_BAND
+    _, idx = cKDTree(both).query(grid[band], workers=-1)
+    near[band] = both[idx]
+    return near.reshape(*dims, 3)
 
 
-def _corners(values_shape, origin, cell, x, xp):
-    """Lower corner indices (m, 3) and trilinear weights (m, 3) of queries ``x`` (m, 3)."""
-    n = xp.asarray(values_shape)
+def _corner_cells(shape, origin, cell, x, xp):
+    """Lower corner indices (m, 3) of the 8 cells whose centres surround each query ``x`` (m, 3)
+    (clamped into the grid)."""
+    n = xp.asarray(shape[:3])
     u = (x - xp.asarray(origin, dtype=x.dtype)) / cell - 0.5
-    i0 = xp.clip(xp.floor(u), 0, n - 2).astype(xp.int32)
-    f = xp.clip(u - i0, 0.0, 1.0)
-    return i0, f
+    return xp.clip(xp.floor(u), 0, n - 2).astype(xp.int32)
 
 
 def map_distance(
     dm: DistanceMap, x: Float[Array, "m 3"], t: Float[Array, ""] | None = None
 ) -> Float[Array, " m"]:
     """Distance [m] of points ``x`` [m] to the map at time ``t`` [s] (default: the frame's): the
-    grid's trilinear value (clamped to its border), or a mover's, whichever is nearer."""
-    grid = _trilinear(dm, x)
+    nearest of the 8 cells' estimates around each query (:func:`cell_estimate`; the cells
+    clamped to the grid's border), or a mover's distance, whichever is nearer."""
+    near = dm.near
+    i0 = _corner_cells(near.shape, dm.origin, dm.cell, x, jnp)
+    o = jnp.asarray(dm.origin, x.dtype)
+    grid = jnp.full(x.shape[0], jnp.inf, near.dtype)
+    for corner in range(8):
+        i = i0 + jnp.asarray([(corner >> a) & 1 for a in range(3)], jnp.int32)
+        p = near[i[:, 0], i[:, 1], i[:, 2]]
+        grid = jnp.minimum(grid, cell_estimate(o + (i + 0.5) * dm.cell, p, x, dm.cell, jnp))
     if dm.mover_radius.shape[0] == 0:
         return grid
     dt = jnp.zeros((), x.dtype) if t is None else t - dm.t0
     centres = dm.mover_pos + dt * dm.mover_vel
     d = jnp.linalg.norm(x[:, None, :] - centres[None], axis=-1) - dm.mover_radius[None]
     return jnp.minimum(grid, jnp.min(d, axis=1))
-
-
-def _trilinear(dm: DistanceMap, x: Float[Array, "m 3"]) -> Float[Array, " m"]:
-    v = dm.values
-    i0, f = _corners(v.shape, dm.origin, dm.cell, x, jnp)
-    out = jnp.zeros(x.shape[0], v.dtype)
-    for corner in range(8):
-        bit = jnp.asarray([(corner >> a) & 1 for a in range(3)], jnp.int32)
-        w = jnp.prod(jnp.where(bit == 1, f, 1.0 - f), axis=-1)
-        i = i0 + bit
-        out = out + w * v[i[:, 0], i[:, 1], i[:, 2]]
-    return out

@@ -1,0 +1,25 @@
+"""How a query reads a distance map's cells, in NumPy or JAX alike (``xp``), importing no JAX:
+the global planner's worker (:mod:`icf_jax.global_planning.validity`) and the agents
+(:func:`icf_jax.world.distance_map.map_distance`) share it."""
+
+from __future__ import annotations
+
+
+def _norm(xp, v):
+    """|v| over the last axis, with a finite gradient at 0."""
+    sq = xp.sum(v * v, axis=-1)
+    return xp.where(sq > 0, xp.sqrt(xp.where(sq > 0, sq, 1.0)), 0.0)
+
+
+def cell_estimate(c, p, x, cell: float, xp):
+    """One cell's estimate of the distance [m] at ``x`` (m, 3), given the cell's centre ``c`` and
+    the map's point ``p`` nearest to it (both (m, 3)): the height of ``x`` over the plane through
+    ``p`` normal to ``p -> c``. Exact where the points form a plane; never above the distance to
+    ``p`` (so never more optimistic than the points themselves); below the truth near a convex
+    edge. Where ``x`` lies behind that plane (a cell on the other side of a thin surface) or the
+    cell sits on a point (``|c - p|`` under a quarter cell: no direction), the distance to ``p``:
+    never negative."""
+    v = c - p
+    r = _norm(xp, v)
+    along = xp.sum((x - p) * v, axis=-1) / xp.maximum(r, 1e-12)
+    return xp.where((r > cell / 4) & (along >= 0), along, _norm(xp, x - p))
