@@ -36,7 +36,7 @@ def one(scene: str, method: str, seed: int, sensor: str, out: Path) -> dict:
     res = json.loads((folder / "result.json").read_text())
     return {"scene": scene, "method": method, "seed": seed, "sensor": sensor, "map": _map(sensor),
             "success": res["success"], "reason": res["reason"], "duration": res["duration"],
-            "min_clearance": res["min_clearance"],
+            "min_clearance": res["min_clearance"], "closest_pair": res.get("closest_pair"),
             "wall_s": time.perf_counter() - t0}  # fmt: skip
 
 
