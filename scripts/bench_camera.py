@@ -49,12 +49,15 @@ def _map(sensor: str) -> str:
 
 def _column(r: dict) -> str:
     """The table column of a run: the sensor, and for camera runs what their map was (today's
-    sensed map; the first sensed map, without shadows; or, before 2026-12-19, the primitives)."""
+    sensed map; the first sensed map, 64 x 48 px with interpolated distances; that one without
+    shadows; or, before 2026-12-19, the primitives)."""
     if r["sensor"] != "camera":
         return r["sensor"]
-    return {"sensed": "camera", "sensed, no shadows": "camera, map without shadows"}.get(
-        r.get("map", ""), "camera, known map"
-    )
+    return {
+        "sensed": "camera",
+        "sensed, first (64 x 48)": "camera, first map",
+        "sensed, no shadows": "camera, first map without shadows",
+    }.get(r.get("map", ""), "camera, known map")
 
 
 def main() -> None:
@@ -93,7 +96,8 @@ def main() -> None:
     rows = [json.loads(x) for x in log.read_text().splitlines()]
     for extra in args.beside:  # earlier runs shown beside, read only
         rows += [json.loads(x) for x in Path(extra).read_text().splitlines()]
-    order = ("camera", "camera, map without shadows", "camera, known map", "primitives")
+    order = ("camera", "camera, first map", "camera, first map without shadows",
+             "camera, known map", "primitives")  # fmt: skip
     columns = [c for c in order if any(_column(r) == c for r in rows)]
     body = table(rows, args.scenes, columns, args.method)
     print("\n" + body)
@@ -110,11 +114,14 @@ ICF on what two depth cameras (`front`, `left`) see (`icf run SCENARIO --sensor 
 the same runs with full knowledge of the surfaces (`--sensor primitives`) in {scenes}; seeds from
 0 up to {seeds} (each success cell counts the runs that ran), lockstep; clearance = the smallest
 robot-obstacle distance of a run as MuJoCo judges the true geometry. `camera`: forces, plans and
-the agents' clearance cost from the cameras alone (the frames' cloud and distance map);
-`camera, map without shadows`: the same before shadows (2026-12-19; its dynamic2 runs with movers,
-stopped after 6); `camera, known map`: the runs of 2026-12-15, whose plans and clearance cost
-read the primitives. A cell counts the runs that ran (stopped sweeps show fewer than 10). Runs:
-`{log}`{beside}.
+the agents' clearance cost from the cameras alone (160 x 120 px; the frames' cloud and distance
+map: shadows carved by the depth images, nearest points, tangent-plane queries; runs on the
+device host's 16 CPU cores, 2026-12-19); `camera, first map`: the first such map (64 x 48 px,
+interpolated distances, shadows carved by any ray through a cell; this 2-core VM, 2026-12-19,
+stopped sweeps); `camera, first map without shadows`: that one before shadows (its dynamic2 runs
+with movers, stopped after 6); `camera, known map`: the runs of 2026-12-15, whose plans and
+clearance cost read the primitives. A cell counts the runs that ran (stopped sweeps show fewer
+than 10). Runs: `{log}`{beside}.
 
 """
 

@@ -2,29 +2,31 @@
 global planner's validity check and the agents' clearance cost (so that, with a sensor, no part
 of the system reads the scene's primitives; the MuJoCo judge alone does).
 
-- **Still points** (zero velocity) fill a uniform grid (side ``cell`` [m]): a cell holding at
-  least one point is *occupied*, its representative the mean of its points. ``values[c]`` is
-  the distance [m] from cell c's centre to the representative of the occupied cell nearest to
-  it (SciPy's exact ``distance_transform_edt`` finds that cell): within a cell's size of the
-  distance to the nearest point, exact for a plane. A query interpolates trilinearly between
-  cell centres and clamps to the grid's border outside it.
+- **Still points** (zero velocity) fill a uniform grid (side ``cell`` [m]). Each cell holds a
+  point of the map nearest to its centre (``near``): exactly (a k-d tree) for the cells within
+  :data:`EXACT_BAND` of the points, beyond it the mean point of the nearest occupied cell
+  (SciPy's exact ``distance_transform_edt``). A query takes the lowest of the 8 surrounding
+  cells' tangent-plane estimates (:func:`~icf_jax.world.map_lookup.cell_estimate`: exact for a
+  plane, never above the distance to those cells' points) and clamps to the grid's border
+  outside it. (Interpolating per-cell distances instead, the first version, overestimated them
+  near edges, where the distance is convex.)
 - **Moving points** (a cluster with a velocity) are kept out of the grid: each cluster becomes a
   *mover*, the sphere about its centre (the least-squares sphere through its points: a camera
   sees one side of a body) that holds all its points, moving on at the cluster's mean velocity,
   so an agent's prediction sees it where it will be (as the agents see primitives move on at
   constant velocity).
 
-- **Shadows**: a camera sees a body's near side only. Given the rays (:class:`Rays`), the cells
-  up to ``shadow`` [m] behind each still hit along its ray are occupied too (represented by
-  their centres), unless some ray passed through them (the cells a ray crosses before its hit,
-  or along its whole range when it hits nothing): what one camera cannot see behind a surface
-  but another sees free is free; what no camera sees within ``shadow`` of a surface is not.
-  Without shadows the map was optimistic by more than 1 cm in 83-86 % of the configurations
-  within 10 cm of the obstacles of the paper-scale static1, static2 and complex (the wall's
-  hidden robot-side face, the ball's far side), with them in 24-32 % (and pessimistic by more
-  than 5 cm in 15-22 %; 1,500 random configurations per scene, 2026-12-19,
-  ``scripts/camera_map_check.py``). Farther behind or
-  out of every view, space counts as free, as in MoveIt's occupancy maps.
+- **Shadows**: a camera sees a body's near side only. Given the cameras' depth images
+  (:class:`View`), samples every half cell up to ``shadow`` [m] behind each still hit along its
+  ray are occupied too (as points of the map), unless some view saw them free
+  (:func:`seen_free`: 1 cm nearer than the four pixels around the sample's projection): what one
+  camera cannot see behind a surface but another sees free is free; what no camera sees within
+  ``shadow`` of a surface is not. Against the truth (1,500 random configurations per scene,
+  those 0-10 cm from an obstacle, ``scripts/camera_map_check.py``, 2026-12-19, 160 x 120 px):
+  optimistic by more than 1 cm in none of the paper-scale static1, static2, dynamic2 and
+  complex; without shadows in 61-98 % (hidden faces). Freeing every cell that any ray crossed
+  instead (the first version) freed the cells a hidden face lies in whenever a ray grazed it.
+  Farther behind or out of every view, space counts as free, as in MoveIt's occupancy maps.
 
 :func:`map_distance` (jitted, at any time) and its NumPy twin for the planner's worker
 (:func:`icf_jax.global_planning.validity.map_distance_np`, at the frame's time: the planner's
@@ -59,15 +61,15 @@ MAP_CELL = 0.03
 # cell's mean point): the distances the robot's spheres need (radii 1-8 cm, the pre-planner's
 # margin, the agents' clearance cost) are exact to the points there
 EXACT_BAND = 0.15
-# m behind a seen surface, along the camera's ray, that counts as occupied where no ray passed:
-# at least the size of the paper-scale scenes' objects seen from one side (a 30 cm ball, a
+# m behind a seen surface, along the camera's ray, that counts as occupied where no view saw
+# it free: at least the size of the paper-scale scenes' objects seen from one side (a 30 cm ball, a
 # 16 cm deep box)
 SHADOW = 0.3
 
 
 class DistanceMap(PyTree):
-    """Distances [m] at cell centres of the still points (cell (i, j, k) has its centre at
-    ``origin + (i + 0.5, j + 0.5, k + 0.5) * cell``), and the moving clusters as spheres moving
+    """Each cell's nearest point of the still points and shadows (cell (i, j, k) has its centre
+    at ``origin + (i + 0.5, j + 0.5, k + 0.5) * cell``), and the moving clusters as spheres moving
     at constant velocity: at time t a mover is the ball of ``mover_radius`` about
     ``mover_pos + mover_vel (t - t0)`` (padding: radius -inf)."""
 
