@@ -100,6 +100,8 @@ def test_bad_cameras_name_the_field():
     with pytest.raises(ObstacleError, match="unknown cameras \\['nose'\\]"):
         cameras_from_names(["front", "nose"])
     assert set(CAMERA_PRESETS) >= {"front", "left", "right", "top"}
+    with pytest.raises(ObstacleError, match="voxel = -0.01"):
+        DepthSensor((), cameras_from_names(["front"]), voxel=-0.01)
 
 
 @pytest.mark.slow

@@ -187,6 +187,8 @@ class DepthSensor:
         self.shadow = shadow  # m behind a still hit that the map counts as occupied (0: none)
         # m: the forces' cloud is downsampled to this voxel (None: the robot's median sphere
         # radius, 0: not downsampled)
+        if voxel is not None and not (math.isfinite(voxel) and voxel >= 0):
+            raise ObstacleError(f"voxel = {voxel}; expected a length >= 0 [m] (0: no downsampling)")
         self.voxel = voxel
         self._box: tuple | None = None  # the robot's distance-map grid, on the first frame
         self.rng = np.random.default_rng(seed)
