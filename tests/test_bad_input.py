@@ -111,6 +111,7 @@ CLI_CASES = [
     (["run", "static1-compact", "--robot", "ur10"], "unknown robot 'ur10'; expected one of"),
     (["bench", "table", "--robot", "kuka"], "unknown robot 'kuka'; expected one of"),
     (["bench", "random", "--n", "1", "--robot", "kuka"], "unknown robot 'kuka'; expected one of"),
+    (["bench", "ablation", "--robot", "kuka"], "unknown robot 'kuka'; expected one of"),
     (
         ["run", "static1-compact", "--method", "rrtconnect", "--set", "v_max=0.2"],
         "--set does not apply",

@@ -114,9 +114,11 @@ def bench_ablation(
     scenarios: Sequence[str] = SCENARIOS,
     budget: float = 0.5,
     backend: Backend = LOCAL,
+    robot: str | None = None,
 ) -> dict[str, Any]:
     """Run (or resume) the ablation and write its report; returns the report dict. ``n = 0``
-    leaves the randomized part out."""
+    leaves the randomized part out. ``robot``: an embedded robot's name to pose the scenarios
+    and generate the problems for (default: the Panda)."""
     from ..planners.registry import METHODS
 
     if method not in METHODS or not method.startswith("icf-"):
@@ -139,6 +141,7 @@ def bench_ablation(
         budget=budget,
         backend=backend,
         figure=False,
+        robot=robot,
     )
     scene_records = [
         r
@@ -147,7 +150,9 @@ def bench_ablation(
     ]
     random_records: list[dict[str, Any]] = []
     if n:
-        bench_random(n, methods=labels, out=out / "random", budget=budget, backend=backend)
+        bench_random(
+            n, methods=labels, out=out / "random", budget=budget, backend=backend, robot=robot
+        )
         problems = {f"random{i}" for i in range(n)}
         random_records = [
             r for r in RunLog(out / "random" / "runs.jsonl").records if r["problem"] in problems
@@ -155,7 +160,7 @@ def bench_ablation(
     rows = summarize(scene_records, random_records, method, names)
     command = (
         f"icf bench ablation --seeds {seeds} --n {n} --method {method} --budget {budget} "
-        f"{backend.describe()}"
+        f"{backend.describe()}" + (f" --robot {robot}" if robot else "")
     )
     report = {**run_report(command, t0, [*scene_records, *random_records]), "rows": rows}
     atomic_write_text(out / "ablation.md", markdown(rows) + "\n")

@@ -57,7 +57,9 @@ def add(sub) -> None:
     mbm.add_argument("--seed", type=integer(0), default=0, help="seed of --sample")
     mbm.add_argument(
         "--urdf",
-        help="robot URDF (default: panda_mbm/panda_spherized.urdf beside PATH or above it)",
+        help="robot URDF (default: panda_mbm/panda_spherized.urdf beside PATH or above it); "
+        "MotionBenchMaker's problems are the Panda's (their starts and goals are its joint "
+        "configurations), so this suite has no --robot",
     )
     abl = suites.add_parser(
         "ablation",
@@ -79,6 +81,11 @@ def add(sub) -> None:
         nargs="+",
         choices=ABLATION_VARIANTS,
         help="some of the variants (default: all)",
+    )
+    abl.add_argument(
+        "--robot",
+        help="an embedded robot to pose the scenarios and generate the problems for: panda or "
+        "ur5e (default: the Panda)",
     )
     abl.add_argument(
         "--scenarios",
@@ -156,6 +163,7 @@ def _bench(args: argparse.Namespace) -> int:
             scenarios=args.scenarios,
             budget=args.budget,
             backend=backend,
+            robot=args.robot,
         )
         print(ablation_markdown(report["rows"]))
     elif args.suite == "random":
