@@ -51,7 +51,7 @@ from scipy.spatial import cKDTree
 
 from .._pytree import PyTree, static
 from ..robot.model import RobotModel
-from .map_lookup import cell_estimate
+from .map_lookup import cell_estimate, corner_cells
 from .neighbours import reach_bound
 
 # m: the Panda's grid is then 99**3 cells, one map in 0.2-0.3 s on 2 CPU cores (the cameras'
@@ -114,7 +114,7 @@ def build_distance_map(
     ``t0`` [s]: see the module docstring. Points with a nonzero velocity are left out of the grid
     and become movers, one per cluster ``labels`` (< ``num_movers``): the sphere about the
     cluster's mean point that holds all its points, at the cluster's mean velocity. With no still
-    point inside the grid, every grid value is the grid's diagonal (nothing near).
+    point inside the grid, every cell holds a point far beyond the grid (nothing near).
 
     ``views``: the cameras' depth images, and ``seen_by`` the view that saw each point, for the
     shadows (module docstring): space up to ``shadow`` [m] behind each still hit along its ray
@@ -270,14 +270,6 @@ def _nearest_points(
     return near.reshape(*dims, 3)
 
 
-def _corner_cells(shape, origin, cell, x, xp):
-    """Lower corner indices (m, 3) of the 8 cells whose centres surround each query ``x`` (m, 3)
-    (clamped into the grid)."""
-    n = xp.asarray(shape[:3])
-    u = (x - xp.asarray(origin, dtype=x.dtype)) / cell - 0.5
-    return xp.clip(xp.floor(u), 0, n - 2).astype(xp.int32)
-
-
 def map_distance(
     dm: DistanceMap, x: Float[Array, "m 3"], t: Float[Array, ""] | None = None
 ) -> Float[Array, " m"]:
@@ -285,7 +277,7 @@ def map_distance(
     nearest of the 8 cells' estimates around each query (:func:`cell_estimate`; the cells
     clamped to the grid's border), or a mover's distance, whichever is nearer."""
     near = dm.near
-    i0 = _corner_cells(near.shape, dm.origin, dm.cell, x, jnp)
+    i0 = corner_cells(near.shape, dm.origin, dm.cell, x, jnp)
     o = jnp.asarray(dm.origin, x.dtype)
     grid = jnp.full(x.shape[0], jnp.inf, near.dtype)
     for corner in range(8):

@@ -23,3 +23,11 @@ def cell_estimate(c, p, x, cell: float, xp):
     r = _norm(xp, v)
     along = xp.sum((x - p) * v, axis=-1) / xp.maximum(r, 1e-12)
     return xp.where((r > cell / 4) & (along >= 0), along, _norm(xp, x - p))
+
+
+def corner_cells(shape, origin, cell: float, x, xp):
+    """Lower corner indices (m, 3) of the 8 cells whose centres surround each query ``x`` (m, 3)
+    [m] (clamped into a grid of ``shape`` cells from ``origin``, side ``cell``)."""
+    n = xp.asarray(shape[:3])
+    u = (x - xp.asarray(origin, dtype=x.dtype)) / cell - 0.5
+    return xp.clip(xp.floor(u), 0, n - 2).astype(xp.int32)
