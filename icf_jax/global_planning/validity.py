@@ -27,7 +27,7 @@ import mujoco
 import numpy as np
 
 from ..robot.source import RobotSource
-from ..world.map_lookup import corner_cells
+from ..world.map_lookup import cell_estimate, corner_cells
 from ..world.obstacles import Motion, Obstacle
 from ..world.shapes import SHAPES
 
@@ -154,8 +154,7 @@ def map_distance_np(dm: Any, x: np.ndarray) -> np.ndarray:
     of a :class:`MapSnapshot` or a ``DistanceMap`` at points ``x`` (m, 3) [m]: (m,), for the
     planner's validity (a snapshot: movers where the frame saw them; no jaxtyping here, whose
     array types import JAX). A validity check queries ~60 points, so per-call overhead is its
-    cost: the 8 cells around each query as one gather through flat indices, and
-    :func:`~icf_jax.world.map_lookup.cell_estimate`'s arithmetic written out on them."""
+    cost: the 8 cells around each query as one gather through flat indices."""
     near = np.asarray(dm.near)
     n = np.array(near.shape[:3])
     xs = np.asarray(x, dtype=np.float64).reshape(-1, 3)
@@ -164,12 +163,8 @@ def map_distance_np(dm: Any, x: np.ndarray) -> np.ndarray:
     flat = (i0 @ strides)[:, None] + _CORNERS @ strides  # (m, 8)
     p = near.reshape(-1, 3)[flat].astype(np.float64)  # (m, 8, 3)
     first = np.asarray(dm.origin) + (i0 + 0.5) * dm.cell  # the lower corner cell's centre
-    v = first[:, None] + dm.cell * _CORNERS - p  # each cell's centre - its point
-    r = np.sqrt(np.einsum("mci,mci->mc", v, v))
-    xp = xs[:, None] - p
-    along = np.einsum("mci,mci->mc", xp, v) / np.maximum(r, 1e-12)
-    direct = np.sqrt(np.einsum("mci,mci->mc", xp, xp))
-    grid = np.where((r > dm.cell / 4) & (along >= 0), along, direct).min(axis=1)
+    centres = first[:, None] + dm.cell * _CORNERS  # (m, 8, 3)
+    grid = cell_estimate(centres, p, xs[:, None], dm.cell, np).min(axis=1)
     radius = np.asarray(dm.mover_radius, dtype=np.float64)
     if not np.isfinite(radius).any():
         return grid

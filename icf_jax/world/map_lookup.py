@@ -4,11 +4,22 @@ the global planner's worker (:mod:`icf_jax.global_planning.validity`) and the ag
 
 from __future__ import annotations
 
+import numpy as np
 
-def _norm(xp, v):
-    """|v| over the last axis, with a finite gradient at 0."""
-    sq = xp.sum(v * v, axis=-1)
-    return xp.where(sq > 0, xp.sqrt(xp.where(sq > 0, sq, 1.0)), 0.0)
+
+def _dot(xp, a, b):
+    """Row-wise dot products over the last axis (NumPy's einsum avoids the product's temporary:
+    the planner's validity check is a few small arrays, per-call overhead its cost)."""
+    if xp is np:
+        return np.einsum("...i,...i->...", a, b)
+    return xp.sum(a * b, axis=-1)
+
+
+def _sqrt(xp, q):
+    """sqrt(q) for q >= 0, with a finite gradient at 0 (JAX); plain in NumPy."""
+    if xp is np:
+        return np.sqrt(q)
+    return xp.where(q > 0, xp.sqrt(xp.where(q > 0, q, 1.0)), 0.0)
 
 
 def cell_estimate(c, p, x, cell: float, xp):
@@ -19,10 +30,10 @@ def cell_estimate(c, p, x, cell: float, xp):
     edge. Where ``x`` lies behind that plane (a cell on the other side of a thin surface) or the
     cell sits on a point (``|c - p|`` under a quarter cell: no direction), the distance to ``p``:
     never negative."""
-    v = c - p
-    r = _norm(xp, v)
-    along = xp.sum((x - p) * v, axis=-1) / xp.maximum(r, 1e-12)
-    return xp.where((r > cell / 4) & (along >= 0), along, _norm(xp, x - p))
+    v, d = c - p, x - p
+    r = _sqrt(xp, _dot(xp, v, v))
+    along = _dot(xp, d, v) / xp.maximum(r, 1e-12)
+    return xp.where((r > cell / 4) & (along >= 0), along, _sqrt(xp, _dot(xp, d, d)))
 
 
 def corner_cells(shape, origin, cell: float, x, xp):
