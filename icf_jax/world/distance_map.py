@@ -54,8 +54,9 @@ from ..robot.model import RobotModel
 from .map_lookup import cell_estimate, corner_cells
 from .neighbours import reach_bound
 
-# m: the Panda's grid is then 99**3 cells, one map in 0.2-0.3 s on 2 CPU cores (the cameras'
-# points, 160 x 120 px over 58 deg, are ~1 cm apart at 1.2 m: each cell keeps its nearest one)
+# m: the Panda's grid is then 99**3 cells, a frame with its map in 0.13-0.25 s on 2 CPU cores
+# (the cameras' points, 160 x 120 px over 58 deg, are ~1 cm apart at 1.2 m: each cell keeps its
+# nearest one)
 MAP_CELL = 0.03
 # m: cells nearer than this to a seen point hold their exactly nearest point (farther ones a
 # cell's mean point): the distances the robot's spheres need (radii 1-8 cm, the pre-planner's
