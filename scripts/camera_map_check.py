@@ -5,9 +5,10 @@ configurations near the obstacles of each scene, and at the closest steps of rec
     python scripts/camera_map_check.py                       # random configurations, 4 scenes
     python scripts/camera_map_check.py --runs out/bench-camera/dynamic2-icf-rrtconnect-camera-0
 
-Prints, per scene, the share of configurations within 10 cm of an obstacle where the map is
-optimistic by more than 1 cm or pessimistic by more than 5 cm, with and without shadows, and the
-map's clearance of the start and goal; per run folder (``icf run --out``), the judge's and the
+Prints, per scene, the share of configurations 0-10 cm from an obstacle (clear of it: the map
+holds no penetration depth) where the map is optimistic by more than 1 cm or 5 mm, pessimistic by
+more than 5 cm or 2 cm, the median error, with and without shadows, and the map's clearance of
+the start and goal; per run folder (``icf run --out``), the judge's and the
 map's clearance at the run's closest step and 10 steps before (the map rebuilt from the frame of
 that time, with the run's seed). Host NumPy and MuJoCo; no timing.
 """
@@ -37,16 +38,18 @@ def random_configurations(n: int) -> None:
         lo, hi = truth.mj.jnt_range[: len(sc.q_start)].T
         qs = np.random.default_rng(0).uniform(lo, hi, (n, len(sc.q_start)))
         exact = truth.clearance_batch(qs)
-        near = exact < 0.1
+        near = (exact >= 0) & (exact < 0.1)  # clear of the obstacles: no depth to compare
         ends = np.stack([sc.q_start, sc.q_goal])
         for shadow in (0.3, 0.0):
             cams = cameras_from_names(DEFAULT_CAMERAS)
             sensor_map = _sensed(DepthSensor(sc.obstacles, cams, shadow=shadow), world, t)
             err = (MapValidity(sc.robot, sensor_map).clearance_batch(qs) - exact)[near]
             end = MapValidity(sc.robot, sensor_map).clearance_batch(ends)
-            print(f"{name:9s} shadow {shadow:.1f} m: {near.sum()} configurations within 10 cm; "
-                  f"optimistic > 1 cm {np.mean(err > 0.01):.0%}, pessimistic > 5 cm "
-                  f"{np.mean(err < -0.05):.0%}; start/goal map clearance {np.round(end, 4)} "
+            print(f"{name:9s} shadow {shadow:.1f} m: {near.sum()} configurations 0-10 cm away; "
+                  f"optimistic > 1 cm {np.mean(err > 0.01):.1%}, > 5 mm {np.mean(err > 0.005):.1%}"
+                  f", pessimistic > 5 cm {np.mean(err < -0.05):.0%}, > 2 cm "
+                  f"{np.mean(err < -0.02):.0%}, median {np.median(err) * 1e3:.1f} mm; "
+                  f"start/goal map clearance {np.round(end, 4)} "
                   f"(true {np.round(truth.clearance_batch(ends), 4)})")  # fmt: skip
 
 

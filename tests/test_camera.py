@@ -14,6 +14,7 @@ from icf_jax.world.camera import (
     DepthSensor,
     cameras_from_names,
 )
+from icf_jax.world.distance_map import map_distance
 from icf_jax.world.obstacles import Motion, Obstacle, ObstacleError
 from icf_jax.world.primitives import scene_signed_distance as sdf
 from icf_jax.world.primitives import stack_obstacles
@@ -90,6 +91,43 @@ def test_cluster_ids_persist_across_frames_and_velocities_are_the_motion():
             ids.setdefault(k, set()).add(int(cloud_ids[on][0]))
             np.testing.assert_allclose(vel[on], np.broadcast_to(ob.motion.velocity, (on.sum(), 3)))
     assert all(len(v) == 1 for v in ids.values()) and ids[0] != ids[1]
+
+
+def test_moving_box_and_ball_become_a_box_and_a_sphere_in_the_map():
+    """What two cameras see of moving bodies: a box becomes an axis-aligned box whose seen faces
+    are the box's (within the points' noise and spacing) and whose hidden sides hold its
+    shadows, so it contains the box and is smaller than the sphere about it; a ball its sphere.
+    The map is then nowhere optimistic by more than 5 mm near them, and exact beside the box's
+    seen face."""
+    box = Obstacle(
+        "box", (0.05, 0.08, 0.08), (0.6, -0.3, 0.3), motion=Motion.constant((-0.1, 0, 0))
+    )
+    ball = Obstacle("sphere", (0.08,), (0.45, 0.3, 0.4), motion=Motion.constant((0, -0.2, 0)))
+    cams = cameras_from_names(["front", "left"])
+    world = ij.build_world(ij.load_scenario("dynamic2"))
+    t = 0.5
+    dm = DepthSensor((box, ball), cams, max_obstacles=4).sensed(world, t).distance
+    centre, half = np.asarray(dm.mover_pos, float), np.asarray(dm.mover_half, float)
+    radius = np.asarray(dm.mover_radius, float)
+    assert np.isfinite(radius).sum() == 2
+    (k,) = np.flatnonzero(radius == 0.0)  # the box
+    (j,) = np.flatnonzero(radius > 0.0)  # the ball
+    lo, hi = centre[k] - half[k], centre[k] + half[k]
+    true_lo, true_hi = box.position_at(t) - box.size, box.position_at(t) + box.size
+    np.testing.assert_allclose(hi, true_hi, atol=0.012)  # +x, +y and the top: seen
+    assert np.all(lo <= true_lo + 0.005)
+    assert np.prod(2 * half[k]) < 4 / 3 * np.pi * np.linalg.norm(box.size) ** 3
+    assert abs(radius[j] - 0.08) < 0.01 and np.all(half[j] == 0.0)
+    np.testing.assert_allclose(centre[j], ball.position_at(t), atol=0.01)
+    x = np.random.default_rng(0).uniform((0.2, -0.6, 0.1), (0.9, 0.6, 0.7), (600, 3))
+    truth = _distance_to_surfaces((box, ball), x, t).min(axis=1)
+    got = np.asarray(map_distance(dm, jnp.asarray(x, dm.near.dtype), jnp.asarray(t)))
+    near = truth < 0.15
+    assert near.sum() > 30 and (got - truth)[near].max() < 0.005
+    beside = np.column_stack([np.full(20, true_hi[0] + 0.04), np.linspace(-0.36, -0.24, 20),
+                              np.full(20, 0.3)])  # fmt: skip
+    got = np.asarray(map_distance(dm, jnp.asarray(beside, dm.near.dtype), jnp.asarray(t)))
+    np.testing.assert_allclose(got, 0.04, atol=0.008)
 
 
 def test_bad_cameras_name_the_field():

@@ -10,7 +10,12 @@ import pytest
 
 import icf_jax as ij
 from icf_jax.global_planning.ompl_plan import PlanRequest, plan
-from icf_jax.global_planning.validity import MapValidity, SphereValidity, map_distance_np
+from icf_jax.global_planning.validity import (
+    MapValidity,
+    SphereValidity,
+    map_clearance_np,
+    map_distance_np,
+)
 from icf_jax.world.cloud import cloud_at, sample_surface
 from icf_jax.world.distance_map import (
     EXACT_BAND,
@@ -248,3 +253,26 @@ def test_icf_requests_plans_in_the_sensed_map():
     kin = SphereValidity(sc.robot, ())
     ref = map_distance_np(sensed.distance, kin.sphere_centres(np.asarray(sc.q_start))) - kin.radius
     np.testing.assert_allclose(float(trace.clearance[0]), ref.min(), atol=1e-4)
+
+
+def test_float32_lookup_of_a_map_without_still_points():
+    """A frame whose obstacles all move leaves the grid empty: in float32 (the agents' dtype)
+    the grid is far everywhere, in JAX as in NumPy (the cells' points lie ~50 m away, where a
+    cell's own plane test must not round it out of its group)."""
+    dm = build_distance_map(np.array([[9.0, 9.0, 9.0]]), ORIGIN, CELL, DIMS, dtype=jnp.float32)
+    x = np.random.default_rng(1).uniform(-0.4, 0.4, (50, 3))
+    got = np.asarray(map_distance(dm, jnp.asarray(x, jnp.float32)))
+    assert got.min() > 1.0
+    np.testing.assert_allclose(got, map_distance_np(dm, x), rtol=1e-5)
+
+
+def test_map_clearance_equals_the_minimum_over_every_sphere():
+    """The validity check's pruned clearance (grouping only the spheres that could be the
+    nearest) equals the minimum of the full lookup, configuration by configuration."""
+    rng = np.random.default_rng(3)
+    points = rng.uniform(-0.3, 0.3, (400, 3)) * np.array([1.0, 1.0, 0.05])
+    dm = build_distance_map(points, ORIGIN, CELL, DIMS, dtype=jnp.float64)
+    x = rng.uniform(-0.4, 0.4, (30, 12, 3))
+    radius = rng.uniform(0.01, 0.08, 12)
+    full = (map_distance_np(dm, x.reshape(-1, 3)).reshape(30, 12) - radius).min(axis=1)
+    np.testing.assert_allclose(map_clearance_np(dm, x, radius), full, rtol=0, atol=1e-12)

@@ -123,7 +123,7 @@ start = tuple(float(x) for x in PANDA_HOME)
 ball = (Obstacle("sphere", (0.05,), (0.6, 0.4, 0.6)),)
 r1 = plan(PlanRequest(panda_source(), ball, start, goal, "rrtconnect", 2.0))
 far = np.full((4, 4, 4, 3), 9.0)  # every cell's nearest point beyond the grid: an empty map
-empty = MapSnapshot(far, (-2.0, -2.0, -2.0), 1.0, np.zeros((0, 3)), np.zeros(0))
+empty = MapSnapshot(far, (-2.0, -2.0, -2.0), 1.0, np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0))
 r2 = plan(PlanRequest(panda_source(), (), start, goal, "rrtconnect", 2.0, sensed=empty))
 print(r1.status, r2.status, "jax" in sys.modules)
 """

@@ -27,7 +27,15 @@ import mujoco
 import numpy as np
 
 from ..robot.source import RobotSource
-from ..world.map_lookup import cell_estimate, corner_cells
+from ..world.map_lookup import (
+    CORNERS,
+    block_estimate,
+    corner_cells,
+    estimate_bounds,
+    grouped_estimate,
+    mover_distance,
+    tangent_planes,
+)
 from ..world.obstacles import Motion, Obstacle
 from ..world.shapes import SHAPES
 
@@ -131,6 +139,7 @@ class MapSnapshot:
     origin: tuple[float, float, float]
     cell: float
     mover_pos: np.ndarray  # (k, 3) [m]
+    mover_half: np.ndarray  # (k, 3) [m]
     mover_radius: np.ndarray  # (k,) [m], -inf for padding
 
     @classmethod
@@ -141,37 +150,67 @@ class MapSnapshot:
             tuple(float(x) for x in dm.origin),  # type: ignore[arg-type]
             float(dm.cell),
             np.asarray(dm.mover_pos, dtype=np.float64).reshape(-1, 3),
+            np.asarray(dm.mover_half, dtype=np.float64).reshape(-1, 3),
             np.asarray(dm.mover_radius, dtype=np.float64).reshape(-1),
         )
-
-
-# the 8 cells around a query, as offsets (a, b, c) from its lower corner cell
-_CORNERS = np.array([(a, b, c) for a in (0, 1) for b in (0, 1) for c in (0, 1)])
 
 
 def map_distance_np(dm: Any, x: np.ndarray) -> np.ndarray:
     """:func:`~icf_jax.world.distance_map.map_distance` at the frame's time in NumPy (float64),
     of a :class:`MapSnapshot` or a ``DistanceMap`` at points ``x`` (m, 3) [m]: (m,), for the
     planner's validity (a snapshot: movers where the frame saw them; no jaxtyping here, whose
-    array types import JAX). A validity check queries ~60 points, so per-call overhead is its
-    cost: the 8 cells around each query as one gather through flat indices."""
+    array types import JAX)."""
+    xs = np.asarray(x, dtype=np.float64).reshape(-1, 3)
+    centres, p = _cells(dm, xs)
+    return np.minimum(block_estimate(centres, p, xs, dm.cell, np), _movers(dm, xs))
+
+
+def map_clearance_np(dm: Any, x: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    """``min over s of (map_distance_np(dm, x[k, s]) - radius[s])`` of spheres ``x`` (k, s, 3)
+    [m]: (k,) [m]. A validity check's cost is per-call overhead on ~60 spheres, most far from
+    the nearest one: the cells' grouping (:func:`~icf_jax.world.map_lookup.grouped_estimate`)
+    runs only for the spheres whose lower bound could be the minimum."""
+    xs = np.asarray(x, dtype=np.float64)
+    k, s = xs.shape[:2]
+    flat_x = xs.reshape(-1, 3)
+    centres, p = _cells(dm, flat_x)
+    planes = tangent_planes(centres, p, flat_x, dm.cell, np)
+    low, cap = estimate_bounds(*planes[1:], np)
+    movers = _movers(dm, flat_x)
+    r = np.tile(np.asarray(radius, dtype=np.float64), k)
+    low, cap = np.minimum(low, movers) - r, np.minimum(cap, movers) - r
+    bound = cap.reshape(k, s).min(axis=1)
+    maybe = np.flatnonzero(low <= np.repeat(bound, s))
+    picked = [a[maybe] for a in planes]
+    value = np.full(k * s, np.inf)
+    est = grouped_estimate(p[maybe], *picked, np)
+    value[maybe] = np.minimum(est, movers[maybe]) - r[maybe]
+    return value.reshape(k, s).min(axis=1)
+
+
+def _cells(dm: Any, xs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The centres and points (m, 8, 3) of the 8 cells around each query (m, 3), gathered
+    through flat indices (one gather: per-call overhead is a validity check's cost)."""
     near = np.asarray(dm.near)
     n = np.array(near.shape[:3])
-    xs = np.asarray(x, dtype=np.float64).reshape(-1, 3)
     i0 = corner_cells(n, dm.origin, dm.cell, xs, np)
     strides = np.array([n[1] * n[2], n[2], 1])
-    flat = (i0 @ strides)[:, None] + _CORNERS @ strides  # (m, 8)
-    p = near.reshape(-1, 3)[flat].astype(np.float64)  # (m, 8, 3)
+    flat = (i0 @ strides)[:, None] + CORNERS @ strides  # (m, 8)
+    p = near.reshape(-1, 3)[flat].astype(np.float64)
     first = np.asarray(dm.origin) + (i0 + 0.5) * dm.cell  # the lower corner cell's centre
-    centres = first[:, None] + dm.cell * _CORNERS  # (m, 8, 3)
-    grid = cell_estimate(centres, p, xs[:, None], dm.cell, np).min(axis=1)
+    return first[:, None] + dm.cell * CORNERS, p
+
+
+def _movers(dm: Any, xs: np.ndarray) -> np.ndarray:
+    """Distance (m,) [m] of queries ``xs`` to the nearest mover where the frame saw it (inf
+    without one)."""
     radius = np.asarray(dm.mover_radius, dtype=np.float64)
-    if not np.isfinite(radius).any():
-        return grid
     live = np.isfinite(radius)
-    centres = np.asarray(dm.mover_pos, dtype=np.float64)[live]
-    d = np.linalg.norm(xs[:, None] - centres[None], axis=-1) - radius[live][None]
-    return np.minimum(grid, d.min(axis=1))
+    if not live.any():
+        return np.full(len(xs), np.inf)
+    centre = np.asarray(dm.mover_pos, dtype=np.float64)[live]
+    half = np.asarray(dm.mover_half, dtype=np.float64)[live]
+    return mover_distance(xs, centre, half, radius[live], np)
 
 
 _ROBOT_ONLY: dict[RobotSource, SphereValidity] = {}
@@ -196,15 +235,14 @@ class MapValidity:
         """Minimum over spheres of (map distance - radius) [m]."""
         self.checks += 1
         centres = self._kin.sphere_centres(np.asarray(q, dtype=float))
-        return float(np.min(map_distance_np(self.sensed, centres) - self.radius))
+        return float(map_clearance_np(self.sensed, centres[None], self.radius)[0])
 
     def clearance_batch(self, qs: np.ndarray) -> np.ndarray:
         """:meth:`clearance` of many configurations (k, n) at once: (k,)."""
         qs = np.atleast_2d(np.asarray(qs, dtype=float))
         self.checks += len(qs)
         centres = np.stack([self._kin.sphere_centres(q).copy() for q in qs])  # (k, s, 3)
-        d = map_distance_np(self.sensed, centres.reshape(-1, 3)).reshape(len(qs), -1)
-        return np.min(d - self.radius[None], axis=1)
+        return map_clearance_np(self.sensed, centres, self.radius)
 
     def valid(self, q: np.ndarray) -> bool:
         """True if every sphere is more than ``margin`` from the sensed voxels."""

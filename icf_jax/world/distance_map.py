@@ -11,10 +11,14 @@ of the system reads the scene's primitives; the MuJoCo judge alone does).
   outside it. (Interpolating per-cell distances instead, the first version, overestimated them
   near edges, where the distance is convex.)
 - **Moving points** (a cluster with a velocity) are kept out of the grid: each cluster becomes a
-  *mover*, the sphere about its centre (the least-squares sphere through its points: a camera
-  sees one side of a body) that holds all its points, moving on at the cluster's mean velocity,
-  so an agent's prediction sees it where it will be (as the agents see primitives move on at
-  constant velocity).
+  *mover* moving on at the cluster's mean velocity, so an agent's prediction sees it where it
+  will be (as the agents see primitives move on at constant velocity). A mover is the smaller
+  (by volume) of two bodies that hold the cluster's points: the sphere about the least-squares
+  sphere's centre through them (a camera sees one side of a body: exact for a ball), and the
+  axis-aligned box of the points and of their shadows within that sphere (the same shadow test
+  as below: exact for an upright box seen from two sides). (The sphere alone, the first
+  version, swelled dynamic2's 10 x 16 x 16 cm sliding box to a 12.4 cm radius, so its goal,
+  3.8 cm from the box, lay inside it, and every prediction toward the goal collided: measured.)
 
 - **Shadows**: a camera sees a body's near side only. Given the cameras' depth images
   (:class:`View`), samples every half cell up to ``shadow`` [m] behind each still hit along its
@@ -51,7 +55,7 @@ from scipy.spatial import cKDTree
 
 from .._pytree import PyTree, static
 from ..robot.model import RobotModel
-from .map_lookup import cell_estimate, corner_cells
+from .map_lookup import CORNERS, block_estimate, corner_cells, mover_distance
 from .neighbours import reach_bound
 
 # m: the Panda's grid is then 99**3 cells, a frame with its map in 0.13-0.25 s on 2 CPU cores
@@ -70,13 +74,15 @@ SHADOW = 0.3
 
 class DistanceMap(PyTree):
     """Each cell's nearest point of the still points and shadows (cell (i, j, k) has its centre
-    at ``origin + (i + 0.5, j + 0.5, k + 0.5) * cell``), and the moving clusters as spheres moving
-    at constant velocity: at time t a mover is the ball of ``mover_radius`` about
-    ``mover_pos + mover_vel (t - t0)`` (padding: radius -inf)."""
+    at ``origin + (i + 0.5, j + 0.5, k + 0.5) * cell``), and the moving clusters as spheres or
+    boxes moving at constant velocity: at time t a mover is the set within ``mover_radius`` of
+    the axis-aligned box of half sides ``mover_half`` about ``mover_pos + mover_vel (t - t0)``
+    (a sphere: half sides 0; a box: radius 0; padding: radius -inf)."""
 
     near: Float[Array, "nx ny nz 3"]  # [m] a point of the map nearest to each cell's centre
     mover_pos: Float[Array, "k 3"]  # [m] at t0
     mover_vel: Float[Array, "k 3"]  # [m/s]
+    mover_half: Float[Array, "k 3"]  # [m]
     mover_radius: Float[Array, " k"]  # [m]
     t0: Float[Array, ""]  # [s] the frame's time
     origin: tuple[float, float, float] = static()
@@ -113,9 +119,10 @@ def build_distance_map(
 ) -> DistanceMap:
     """The map of ``points`` [m] (world frame; those outside the grid are ignored) at time
     ``t0`` [s]: see the module docstring. Points with a nonzero velocity are left out of the grid
-    and become movers, one per cluster ``labels`` (< ``num_movers``): the sphere about the
-    cluster's mean point that holds all its points, at the cluster's mean velocity. With no still
-    point inside the grid, every cell holds a point far beyond the grid (nothing near).
+    and become movers, one per cluster ``labels`` (< ``num_movers``): a sphere or a box that holds
+    the cluster's points (module docstring; without ``views``, no shadows: spheres only), at the
+    cluster's mean velocity. With no still point inside the grid, every cell holds a point far
+    beyond the grid (nothing near).
 
     ``views``: the cameras' depth images, and ``seen_by`` the view that saw each point, for the
     shadows (module docstring): space up to ``shadow`` [m] behind each still hit along its ray
@@ -125,11 +132,12 @@ def build_distance_map(
     if velocities is not None:
         moving = np.linalg.norm(np.asarray(velocities, dtype=np.float64), axis=1) > 1e-9
     m_pos, m_vel = np.full((num_movers, 3), 1e3), np.zeros((num_movers, 3))
-    m_rad = np.full(num_movers, -np.inf)
+    m_half, m_rad = np.zeros((num_movers, 3)), np.full(num_movers, -np.inf)
     o = np.asarray(origin, dtype=np.float64)
     still = ~moving
     extra = None
-    if views and shadow > 0:
+    shadows = bool(views) and shadow > 0
+    if shadows:
         if seen_by is None or len(seen_by) != len(pts):
             raise ValueError("shadows need seen_by: the view index of every point")
         by = np.asarray(seen_by, dtype=np.int64)
@@ -141,14 +149,15 @@ def build_distance_map(
         vel = np.asarray(velocities, dtype=np.float64)
         for k in np.unique(lab[moving]):
             sel = moving & (lab == k)
-            centre = _centre(pts[sel])
-            m_pos[k], m_vel[k] = centre, vel[sel].mean(axis=0)
-            m_rad[k] = np.linalg.norm(pts[sel] - centre, axis=1).max()
+            behind = _shadow_samples(views, by[sel], pts[sel], cell, shadow) if shadows else None
+            m_pos[k], m_half[k], m_rad[k] = _mover(pts[sel], behind)
+            m_vel[k] = vel[sel].mean(axis=0)
     near = _nearest_points(pts[still], o, cell, dims, extra)
     return DistanceMap(
         near=jnp.asarray(near, dtype),
         mover_pos=jnp.asarray(m_pos, dtype),
         mover_vel=jnp.asarray(m_vel, dtype),
+        mover_half=jnp.asarray(m_half, dtype),
         mover_radius=jnp.asarray(m_rad, dtype),
         t0=jnp.asarray(t0, dtype),
         origin=origin,
@@ -220,6 +229,22 @@ def _centre(pts: np.ndarray) -> np.ndarray:
     return mean + sol[:3] if np.linalg.norm(sol[:3]) <= width else mean
 
 
+def _mover(pts: np.ndarray, behind: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, float]:
+    """A moving cluster's body: centre [m], half sides [m] and radius [m] (the module
+    docstring's smaller of the sphere and the box; ``behind``: its shadow samples, None for
+    spheres only)."""
+    centre = _centre(pts)
+    radius = float(np.linalg.norm(pts - centre, axis=1).max())
+    if behind is None:
+        return centre, np.zeros(3), radius
+    inside = behind[np.linalg.norm(behind - centre, axis=1) <= radius]
+    both = np.concatenate([pts, inside])
+    lo, hi = both.min(axis=0), both.max(axis=0)
+    if np.prod(hi - lo) < 4 / 3 * math.pi * radius**3:
+        return (lo + hi) / 2, (hi - lo) / 2, 0.0
+    return centre, np.zeros(3), radius
+
+
 def _shadow_samples(
     views: Sequence[View], seen_by: np.ndarray, p: np.ndarray, cell: float, shadow: float
 ) -> np.ndarray:
@@ -275,19 +300,16 @@ def map_distance(
     dm: DistanceMap, x: Float[Array, "m 3"], t: Float[Array, ""] | None = None
 ) -> Float[Array, " m"]:
     """Distance [m] of points ``x`` [m] to the map at time ``t`` [s] (default: the frame's): the
-    nearest of the 8 cells' estimates around each query (:func:`cell_estimate`; the cells
-    clamped to the grid's border), or a mover's distance, whichever is nearer."""
+    estimate of the 8 cells around each query (:func:`~icf_jax.world.map_lookup.block_estimate`;
+    the cells clamped to the grid's border), or a mover's distance, whichever is nearer."""
     near = dm.near
     i0 = corner_cells(near.shape, dm.origin, dm.cell, x, jnp)
-    o = jnp.asarray(dm.origin, x.dtype)
-    grid = jnp.full(x.shape[0], jnp.inf, near.dtype)
-    for corner in range(8):
-        i = i0 + jnp.asarray([(corner >> a) & 1 for a in range(3)], jnp.int32)
-        p = near[i[:, 0], i[:, 1], i[:, 2]]
-        grid = jnp.minimum(grid, cell_estimate(o + (i + 0.5) * dm.cell, p, x, dm.cell, jnp))
+    i = i0[:, None, :] + jnp.asarray(CORNERS, jnp.int32)[None]  # (m, 8, 3)
+    p = near[i[..., 0], i[..., 1], i[..., 2]]
+    centres = jnp.asarray(dm.origin, x.dtype) + (i + 0.5) * dm.cell
+    grid = block_estimate(centres, p, x, dm.cell, jnp)
     if dm.mover_radius.shape[0] == 0:
         return grid
     dt = jnp.zeros((), x.dtype) if t is None else t - dm.t0
     centres = dm.mover_pos + dt * dm.mover_vel
-    d = jnp.linalg.norm(x[:, None, :] - centres[None], axis=-1) - dm.mover_radius[None]
-    return jnp.minimum(grid, jnp.min(d, axis=1))
+    return jnp.minimum(grid, mover_distance(x, centres, dm.mover_half, dm.mover_radius, jnp))

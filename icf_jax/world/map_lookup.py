@@ -22,18 +22,71 @@ def _sqrt(xp, q):
     return xp.where(q > 0, xp.sqrt(xp.where(q > 0, q, 1.0)), 0.0)
 
 
-def cell_estimate(c, p, x, cell: float, xp):
-    """One cell's estimate of the distance [m] at ``x`` (m, 3), given the cell's centre ``c`` and
-    the map's point ``p`` nearest to it (both (m, 3)): the height of ``x`` over the plane through
-    ``p`` normal to ``p -> c``. Exact where the points form a plane; never above the distance to
-    ``p`` (so never more optimistic than the points themselves); below the truth near a convex
-    edge. Where ``x`` lies behind that plane (a cell on the other side of a thin surface) or the
-    cell sits on a point (``|c - p|`` under a quarter cell: no direction), the distance to ``p``:
-    never negative."""
-    v, d = c - p, x - p
+# offsets of the 8 cells around a query from its lower corner cell
+CORNERS = np.array([(a, b, c) for a in (0, 1) for b in (0, 1) for c in (0, 1)])
+
+
+def block_estimate(c, p, x, cell: float, xp):
+    """The map's distance estimate [m] at ``x`` (m, 3) from the 8 cells around it: their
+    centres ``c`` and the map's points ``p`` nearest to them (both (m, 8, 3)).
+
+    Each cell gives a tangent plane: through ``p`` normal to ``p -> c`` (the distance field's
+    gradient at ``c``), exact for a plane. Where the surface is convex (a box's edge: its cells'
+    planes tilt apart) every tangent plane lies below the distance field, so the highest plane
+    is the best of these lower bounds; where two pieces of surface face each other (a concave
+    corner, two objects) the nearer piece decides. So the cells are grouped: two cells belong
+    together when neither one's point lies in front of the other's plane (a 3 mm tolerance for
+    the points' noise made the map of static2's dense cloud 5 mm optimistic, measured); each
+    cell's estimate is the highest plane of its group, the query's the lowest estimate over the
+    cells, never above the distance to the nearest of the 8 points and never negative. (The
+    lowest plane over all cells, the first version, was 2.4 cm below the truth beside a box's
+    edge, measured in dynamic2.) A cell sitting on its point (``|c - p|`` under a quarter cell:
+    no direction) gives the distance to its point."""
+    return grouped_estimate(p, *tangent_planes(c, p, x, cell, xp), xp)
+
+
+def tangent_planes(c, p, x, cell: float, xp):
+    """The 8 cells' planes at ``x`` (:func:`block_estimate`'s arguments): their normals (m, 8,
+    3), the heights of ``x`` over them (m, 8; -inf for a cell sitting on its point), the
+    distances from ``x`` to the points (m, 8) and which cells have a direction (m, 8)."""
+    v, d = c - p, x[..., None, :] - p
     r = _sqrt(xp, _dot(xp, v, v))
-    along = _dot(xp, d, v) / xp.maximum(r, 1e-12)
-    return xp.where((r > cell / 4) & (along >= 0), along, _sqrt(xp, _dot(xp, d, d)))
+    aimed = r > cell / 4
+    n = v / xp.maximum(r, 1e-12)[..., None]
+    height = xp.where(aimed, _dot(xp, d, n), -xp.inf)
+    return n, height, _sqrt(xp, _dot(xp, d, d)), aimed
+
+
+def estimate_bounds(height, point, aimed, xp):
+    """Bounds (m,) on :func:`block_estimate` from :func:`tangent_planes` alone (no grouping):
+    the lowest plane (each cell's group holds at least its own plane) and the nearest point."""
+    cap = xp.min(point, axis=-1)
+    low = xp.maximum(xp.min(xp.where(aimed, height, point), axis=-1), 0.0)
+    return xp.minimum(low, cap), cap
+
+
+def grouped_estimate(p, n, height, point, aimed, xp):
+    """:func:`block_estimate` from the cells' points and :func:`tangent_planes`."""
+    # gap[i, j]: how far cell j's point lies in front of cell i's plane
+    gap = xp.matmul(n, xp.swapaxes(p, -1, -2)) - _dot(xp, n, p)[..., None]
+    # (1 um: two cells often share their point, whose gap is then rounding; float32 rounds n . p
+    # to ~1e-7 m near the robot, more for the far points of empty cells: each cell is in its own
+    # group regardless)
+    together = xp.maximum(gap, xp.swapaxes(gap, -1, -2)) <= 1e-6
+    together = (together | xp.eye(8, dtype=bool)) & aimed[..., None, :]
+    best = xp.max(xp.where(together, height[..., None, :], -xp.inf), axis=-1)
+    best = xp.where(aimed, best, point)
+    return xp.minimum(xp.maximum(xp.min(best, axis=-1), 0.0), xp.min(point, axis=-1))
+
+
+def mover_distance(x, centre, half, radius, xp):
+    """Distance [m] of queries ``x`` (m, 3) to the nearest mover (m,): each a rounded box,
+    ``radius`` about the axis-aligned box of half sides ``half`` about ``centre`` ((k, 3),
+    (k, 3), (k,); a sphere has ``half`` 0, a box ``radius`` 0, padding radius -inf)."""
+    q = xp.abs(x[:, None, :] - centre[None]) - half[None]
+    outside = _sqrt(xp, _dot(xp, xp.maximum(q, 0.0), xp.maximum(q, 0.0)))
+    inside = xp.minimum(xp.max(q, axis=-1), 0.0)
+    return xp.min(outside + inside - radius[None], axis=1)
 
 
 def corner_cells(shape, origin, cell: float, x, xp):
