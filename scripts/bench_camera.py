@@ -56,7 +56,9 @@ def _column(r: dict) -> str:
     return {
         "sensed": "camera",
         "sensed, this VM": "camera (2-core VM)",
-        "sensed, raw cloud, this VM": "camera, raw cloud (2-core VM)",
+        "sensed, second map": "camera, second map",
+        "sensed, second map, this VM": "camera, second map (2-core VM)",
+        "sensed, second map, raw cloud, this VM": "camera, second map, raw cloud (2-core VM)",
         "sensed, first (64 x 48)": "camera, first map",
         "sensed, no shadows": "camera, first map without shadows",
     }.get(r.get("map", ""), "camera, known map")
@@ -98,7 +100,8 @@ def main() -> None:
     rows = [json.loads(x) for x in log.read_text().splitlines()]
     for extra in args.beside:  # earlier runs shown beside, read only
         rows += [json.loads(x) for x in Path(extra).read_text().splitlines()]
-    order = ("camera", "camera (2-core VM)", "camera, raw cloud (2-core VM)", "camera, first map",
+    order = ("camera", "camera (2-core VM)", "camera, second map", "camera, second map (2-core VM)",
+             "camera, second map, raw cloud (2-core VM)", "camera, first map",
              "camera, first map without shadows", "camera, known map", "primitives")  # fmt: skip
     columns = [c for c in order if any(_column(r) == c for r in rows)]
     body = table(rows, args.scenes, columns, args.method)
@@ -117,11 +120,14 @@ same runs with full knowledge of the surfaces (`--sensor primitives`) in {scenes
 to {seeds} (each success cell counts the runs that ran), lockstep; clearance = the smallest
 robot-obstacle distance of a run as MuJoCo judges the true geometry. `camera`: forces, plans and the
 agents' clearance cost from the cameras alone (160 x 120 px; the frames' cloud and distance map:
-shadows carved by the depth images, nearest points, tangent-plane queries; runs on the device host's
-16 CPU cores, 2026-12-19); `camera (2-core VM)`: the same code's dynamic2 runs on this VM (JAX
-0.10.2); `camera, raw cloud (2-core VM)`: those with the forces on the raw camera cloud
-(`DepthSensor(voxel=0)`: no downsampling; static2's wall then overflows the 512-candidate budget in
-249 of 580 steps, so it is not the default); `camera, first map`: the first such map (64 x 48 px,
+shadows carved by the depth images, nearest points, tangent planes grouped into convex pieces,
+movers as spheres or boxes) on the device host's 16 CPU cores; `camera (2-core VM)`: the same on
+this VM (JAX 0.10.2, two runs at a time, 2026-12-20); `camera, second map`: the map before the
+grouping and the boxes (the lowest tangent plane of 8 cells, movers as spheres; device host,
+2026-12-19), `camera, second map (2-core VM)` its dynamic2 runs on this VM, and `camera, second
+map, raw cloud (2-core VM)` those with the forces on the raw camera cloud (`DepthSensor(voxel=0)`:
+no downsampling; static2's wall then overflows the 512-candidate budget in 249 of 580 steps, so it
+is not the default); `camera, first map`: the first such map (64 x 48 px,
 interpolated distances, shadows carved by any ray through a cell; this 2-core VM, 2026-12-19,
 stopped sweeps); `camera, first map without shadows`: that one before shadows (its dynamic2 runs
 with movers, stopped after 6); `camera, known map`: the runs of 2026-12-15, whose plans and

@@ -1,7 +1,9 @@
 """The sensed distance map's cost on the paths that read it: one frame's map
 (`DepthSensor.sensed`, the cloud, index and map of two cameras), one validity check of the
 pre-planner (`MapValidity.clearance`, NumPy), and the jitted lookup the agents' clearance cost
-calls (`map_distance` at the Panda's 59 sphere centres), on static2 and complex.
+calls (`map_distance` at the Panda's 59 sphere centres), and a batch of 16 agents predicting 40
+steps in the sensed world (`predict_batch`: the map read at every step), on static2 and
+complex.
 
     python scripts/bench_map.py                   # prints; --report docs/benchmarks.md writes
     PYTHONPATH=OLD_CHECKOUT python scripts/bench_map.py --label before   # the previous code
@@ -20,8 +22,11 @@ import jax.numpy as jnp
 import numpy as np
 
 import icf_jax
+from icf_jax.agents.batch import predict_batch, stack_agents
+from icf_jax.agents.rollout import initial_state
 from icf_jax.bench.report import device_description, update_section
 from icf_jax.global_planning.validity import MapValidity
+from icf_jax.planners.reactive import reactive_params
 from icf_jax.world.camera import DEFAULT_CAMERAS, DepthSensor, cameras_from_names
 from icf_jax.world.distance_map import map_distance
 from icf_jax.world.scenarios import load_scenario
@@ -56,7 +61,13 @@ def measure(scene: str) -> dict[str, float]:
     lookup(dm, x).block_until_ready()
     compile_s = time.perf_counter() - t0
     lookup_s = _median(lambda: lookup(dm, x).block_until_ready(), 2000)
-    return {"frame": frame_s, "check": check_s, "compile": compile_s, "lookup": lookup_s}
+    params = stack_agents([reactive_params(sensed, sc.q_start, "cf-fixed")] * 16)
+    start = stack_agents([initial_state(sensed.model, sc.q_start)] * 16)
+    batch = jax.jit(predict_batch, static_argnums=3)
+    jax.block_until_ready(batch(params, start, sensed, 40))
+    agents_s = _median(lambda: jax.block_until_ready(batch(params, start, sensed, 40)), 20)
+    return {"frame": frame_s, "check": check_s, "compile": compile_s, "lookup": lookup_s,
+            "agents": agents_s}  # fmt: skip
 
 
 def main() -> None:
@@ -70,7 +81,7 @@ def main() -> None:
         m = measure(scene)
         rows.append(
             f"| {args.label} | {scene} | {m['frame'] * 1e3:.0f} | {m['check'] * 1e6:.0f} | "
-            f"{m['compile']:.2f} | {m['lookup'] * 1e6:.0f} |"
+            f"{m['compile']:.2f} | {m['lookup'] * 1e6:.0f} | {m['agents'] * 1e3:.1f} |"
         )
         print(rows[-1], flush=True)
     if args.report:
@@ -79,7 +90,8 @@ def main() -> None:
             f"{device_description()}; {time.strftime('%Y-%m-%d %H:%M')}.\n\n"
             "| code | scene | one frame: cloud, index and map [ms] | validity check "
             "(`MapValidity.clearance`) [us] | lookup compile [s] | jitted `map_distance`, 59 "
-            "spheres [us] |\n|---|---|---:|---:|---:|---:|\n" + "\n".join(rows)
+            "spheres [us] | 16 agents x 40 steps (`predict_batch`) [ms] |\n"
+            "|---|---|---:|---:|---:|---:|---:|\n" + "\n".join(rows)
         )
         update_section(args.report, f"bench-map-{args.label.replace(' ', '-')}", body,
                        "Benchmarks")  # fmt: skip

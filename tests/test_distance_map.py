@@ -176,9 +176,10 @@ def test_no_point_in_the_grid_is_far_everywhere():
 
 @pytest.mark.slow
 def test_map_validity_matches_the_exact_clearance_on_a_dense_cloud():
-    """static2's surface at 1 cm: the map's clearance is within [-3 cm, +5 mm] of the exact one
+    """static2's surface at 1 cm: the map's clearance is within [-1 cm, +4 mm] of the exact one
     (the primitives' SDF) for configurations within 10 cm of the wall — optimistic by at most
-    half the points' spacing, pessimistic by the tangent planes' error at the wall's edges."""
+    half the points' spacing, pessimistic by the tangent planes' error at the wall's edges
+    (measured -6.5 / +3.4 mm; -3 cm / +5 mm with the lowest of the 8 planes, not grouped)."""
     sc = ij.load_scenario("static2")
     world = build_world(sc, spacing=0.01)
     cloud = cloud_at(world.template, world.obstacles, 0.0)
@@ -192,7 +193,7 @@ def test_map_validity_matches_the_exact_clearance_on_a_dense_cloud():
     near = (a > 0) & (a < 0.1)
     assert near.sum() > 30
     err = b[near] - a[near]
-    assert err.min() > -0.03 and err.max() < 5e-3, (err.min(), err.max())
+    assert err.min() > -0.01 and err.max() < 4e-3, (err.min(), err.max())
     assert [sensed.valid(q) for q in qs[:50]] == list(b[:50] > 0.0)
 
 
