@@ -5,11 +5,12 @@ of the system reads the scene's primitives; the MuJoCo judge alone does).
 - **Still points** (zero velocity) fill a uniform grid (side ``cell`` [m]). Each cell holds a
   point of the map nearest to its centre (``near``): exactly (a k-d tree) for the cells within
   :data:`EXACT_BAND` of the points, beyond it the mean point of the nearest occupied cell
-  (SciPy's exact ``distance_transform_edt``). A query takes the lowest of the 8 surrounding
-  cells' tangent-plane estimates (:func:`~icf_jax.world.map_lookup.cell_estimate`: exact for a
-  plane, never above the distance to those cells' points) and clamps to the grid's border
-  outside it. (Interpolating per-cell distances instead, the first version, overestimated them
-  near edges, where the distance is convex.)
+  (SciPy's exact ``distance_transform_edt``). A query reads the 8 surrounding cells' tangent
+  planes, grouped into convex pieces of surface
+  (:func:`~icf_jax.world.map_lookup.block_estimate`: exact for a plane and beside a box's edge,
+  never above the distance to those cells' points), and clamps to the grid's border outside it.
+  (Interpolating per-cell distances instead, the first version, overestimated them near edges,
+  where the distance is convex; the lowest plane, the second, underestimated them there.)
 - **Moving points** (a cluster with a velocity) are kept out of the grid: each cluster becomes a
   *mover* moving on at the cluster's mean velocity, so an agent's prediction sees it where it
   will be (as the agents see primitives move on at constant velocity). A mover is the smaller

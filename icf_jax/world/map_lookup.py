@@ -38,7 +38,8 @@ def block_estimate(c, p, x, cell: float, xp):
     together when neither one's point lies in front of the other's plane (a 3 mm tolerance for
     the points' noise made the map of static2's dense cloud 5 mm optimistic, measured); each
     cell's estimate is the highest plane of its group, the query's the lowest estimate over the
-    cells, never above the distance to the nearest of the 8 points and never negative. (The
+    cells, never above the distance to the nearest of the 8 points and never negative (behind
+    every plane of a group, as inside a body: 0, contact). (The
     lowest plane over all cells, the first version, was 2.4 cm below the truth beside a box's
     edge, measured in dynamic2.) A cell sitting on its point (``|c - p|`` under a quarter cell:
     no direction) gives the distance to its point."""
