@@ -174,16 +174,15 @@ def map_clearance_np(dm: Any, x: np.ndarray, radius: np.ndarray) -> np.ndarray:
     k, s = xs.shape[:2]
     flat_x = xs.reshape(-1, 3)
     centres, p = _cells(dm, flat_x)
-    planes = tangent_planes(centres, p, flat_x, dm.cell, np)
-    low, cap = estimate_bounds(*planes[1:], np)
+    n, height, point, aimed = tangent_planes(centres, p, flat_x, dm.cell, np)
+    low, cap = estimate_bounds(height, point, aimed, np)
     movers = _movers(dm, flat_x)
     r = np.tile(np.asarray(radius, dtype=np.float64), k)
     low, cap = np.minimum(low, movers) - r, np.minimum(cap, movers) - r
     bound = cap.reshape(k, s).min(axis=1)
     maybe = np.flatnonzero(low <= np.repeat(bound, s))
-    picked = [a[maybe] for a in planes]
     value = np.full(k * s, np.inf)
-    est = grouped_estimate(p[maybe], *picked, np)
+    est = grouped_estimate(p[maybe], n[maybe], height[maybe], point[maybe], aimed[maybe], np)
     value[maybe] = np.minimum(est, movers[maybe]) - r[maybe]
     return value.reshape(k, s).min(axis=1)
 

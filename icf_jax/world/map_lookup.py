@@ -43,7 +43,8 @@ def block_estimate(c, p, x, cell: float, xp):
     lowest plane over all cells, the first version, was 2.4 cm below the truth beside a box's
     edge, measured in dynamic2.) A cell sitting on its point (``|c - p|`` under a quarter cell:
     no direction) gives the distance to its point."""
-    return grouped_estimate(p, *tangent_planes(c, p, x, cell, xp), xp)
+    n, height, point, aimed = tangent_planes(c, p, x, cell, xp)
+    return grouped_estimate(p, n, height, point, aimed, xp)
 
 
 def tangent_planes(c, p, x, cell: float, xp):
