@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .shapes import SHAPES
+
 
 def _dot(xp, a, b):
     """Row-wise dot products over the last axis (NumPy's einsum avoids the product's temporary:
@@ -39,10 +41,10 @@ def block_estimate(c, p, x, cell: float, xp):
     the points' noise made the map of static2's dense cloud 5 mm optimistic, measured); each
     cell's estimate is the highest plane of its group, the query's the lowest estimate over the
     cells, never above the distance to the nearest of the 8 points and never negative (behind
-    every plane of a group, as inside a body: 0, contact). (The
-    lowest plane over all cells, the first version, was 2.4 cm below the truth beside a box's
-    edge, measured in dynamic2.) A cell sitting on its point (``|c - p|`` under a quarter cell:
-    no direction) gives the distance to its point."""
+    every plane of a group, as inside a body: 0, contact). (The lowest plane over all cells, the
+    first version, was 2.4 cm below the truth beside a box's edge, measured in dynamic2.) A cell
+    sitting on its point (``|c - p|`` under a quarter cell: no direction) gives the distance to
+    its point."""
     n, height, point, aimed = tangent_planes(c, p, x, cell, xp)
     return grouped_estimate(p, n, height, point, aimed, xp)
 
@@ -84,11 +86,10 @@ def grouped_estimate(p, n, height, point, aimed, xp):
 def mover_distance(x, centre, half, radius, xp):
     """Distance [m] of queries ``x`` (m, 3) to the nearest mover (m,): each a rounded box,
     ``radius`` about the axis-aligned box of half sides ``half`` about ``centre`` ((k, 3),
-    (k, 3), (k,); a sphere has ``half`` 0, a box ``radius`` 0, padding radius -inf)."""
-    q = xp.abs(x[:, None, :] - centre[None]) - half[None]
-    outside = _sqrt(xp, _dot(xp, xp.maximum(q, 0.0), xp.maximum(q, 0.0)))
-    inside = xp.minimum(xp.max(q, axis=-1), 0.0)
-    return xp.min(outside + inside - radius[None], axis=1)
+    (k, 3), (k,); a sphere has ``half`` 0, a box ``radius`` 0, padding radius -inf). The box's
+    distance is the obstacle table's (:data:`~icf_jax.world.shapes.SHAPES`)."""
+    box = SHAPES["box"].distance(xp, x[:, None, :] - centre[None], half[None])
+    return xp.min(box - radius[None], axis=1)
 
 
 def corner_cells(shape, origin, cell: float, x, xp):
