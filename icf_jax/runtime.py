@@ -28,6 +28,10 @@ per command (0.075 ms with one worker against 0.10-0.13 ms with two, 1000 cloud 
   gives it; threads started later (the planner's) keep every core. Batched agent rollouts lose
   nothing measurable by it (16 agents x 40 steps x 1000 points: 105 vs 103 ms).
 
+It also keeps compiled programs on disk (:func:`configure_compilation_cache`): a scene's
+programs take 20-90 s to compile on a 2-core CPU, and a later ``icf run``, benchmark worker or
+soak shard then loads them instead.
+
 Call it before the first JAX computation of the process (the flags and the pool are fixed when
 the CPU backend starts; a later call raises); ``icf run``, ``icf viz``, the benchmark workers and
 ``scripts/bench_control.py`` do.
@@ -64,8 +68,34 @@ def set_xla_flags() -> None:
     os.environ["XLA_FLAGS"] = " ".join(flags)
 
 
+CACHE_ENV = "ICF_JAX_CACHE"
+
+
+def configure_compilation_cache() -> str | None:
+    """Turn on JAX's persistent compilation cache; returns its folder (None: off).
+
+    The folder is JAX's own setting where the user made one (``JAX_COMPILATION_CACHE_DIR``),
+    else ``$ICF_JAX_CACHE``, else ``~/.cache/icf_jax/xla``; ``ICF_JAX_CACHE=off`` turns it off.
+    Programs that compile in under a second are not stored; the folder is kept under 4 GiB
+    (least recently used programs go first) unless the user set JAX's limit."""
+    own = jax.config.jax_compilation_cache_dir  # type: ignore[attr-defined]  # untyped flag
+    if own:
+        return str(own)
+    folder = os.environ.get(CACHE_ENV, "")
+    if folder.lower() == "off":
+        return None
+    folder = folder or os.path.join(os.path.expanduser("~"), ".cache", "icf_jax", "xla")
+    jax.config.update("jax_compilation_cache_dir", folder)
+    if "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS" not in os.environ:
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    if "JAX_COMPILATION_CACHE_MAX_SIZE" not in os.environ:
+        jax.config.update("jax_compilation_cache_max_size", 4 << 30)
+    return folder
+
+
 def configure_low_latency() -> None:
-    """Apply the low-latency CPU settings (idempotent; keeps XLA flags the user set)."""
+    """Apply the low-latency CPU settings and the compilation cache (idempotent; keeps XLA
+    flags and cache settings the user set)."""
     if _state["configured"]:
         return
     if xla_bridge.backends_are_initialized():
@@ -74,6 +104,7 @@ def configure_low_latency() -> None:
             "process: the CPU backend has started, and its threads and flags are fixed"
         )
     set_xla_flags()
+    configure_compilation_cache()
     jax.config.update("jax_cpu_enable_async_dispatch", False)
     # Linux: start the backend pinned to one core (one intra-op worker), then unpin
     cores = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None

@@ -17,9 +17,12 @@ processes (scene i to process i mod K) and merges their reports. After each run 
 - leaked processes: child processes alive after the run's planner was closed;
 - memory (resident set size) and open file descriptors of this process.
 
-Memory and descriptors are judged after a warm-up (the first 10 % of the runs fill the JIT
-caches): the growth from there to the end, and the slope of a least-squares line over the
-second half. Writes `docs/data/soak.json` and the "soak" block of `docs/reliability.md`.
+Each shard appends a record per run to its log in ``--logs`` (default ``out/soak``) as the run
+ends; the same command again skips the runs logged (a cut soak resumes; a complete one only
+reports). Memory and descriptors are a process's: judged in each shard's longest-lived process,
+after its warm-up (the first quarter of its runs, in which the methods and scene shapes compile
+their programs): the growth from there to the end, and the slope of a least-squares line over
+its second half. Writes `docs/data/soak.json` and the "soak" block of `docs/reliability.md`.
 """
 
 from __future__ import annotations
@@ -44,6 +47,7 @@ from icf_jax.runtime import configure_low_latency  # noqa: E402
 
 configure_low_latency()
 
+from icf_jax._files import atomic_write_text  # noqa: E402
 from icf_jax.bench.report import device_description, today, update_section  # noqa: E402
 from icf_jax.planners.registry import GLOBAL_METHODS, METHODS, make_planner  # noqa: E402
 from icf_jax.sim.open_loop import simulate_global  # noqa: E402
@@ -170,75 +174,99 @@ def one_run(i: int, seed0: int, time_limit: float, realtime_every: int) -> dict:
     return record
 
 
-def soak(args) -> dict:
-    """This process's share of the runs (scenes i = shard, shard + shards, ...)."""
+def shard_log(args, shard: int) -> Path:
+    return Path(args.logs) / f"shard-{shard}-of-{args.shards}.jsonl"
+
+
+def read_log(path: Path) -> list[dict]:
+    """A shard's records; a line cut by a killed process is dropped (it is run again)."""
+    if not path.exists():
+        return []
+    out = []
+    for line in path.read_text().splitlines():
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    return out
+
+
+def soak(args) -> None:
+    """This process's share of the runs (scenes i = shard, shard + shards, ...), each record
+    appended to the shard's log as it ends; runs already logged are skipped (a cut soak
+    resumes)."""
     t0 = time.perf_counter()
-    mine = list(range(args.shard, args.n, args.shards))
-    viewer_runs = int(round(len(mine) * args.viewer_fraction))
+    log = shard_log(args, args.shard)
+    done = {r["i"] for r in read_log(log) if "i" in r}
+    mine = [i for i in range(args.shard, args.n, args.shards) if i not in done]
+    viewer_runs = int(round(len(mine) * args.viewer_fraction)) if not done else 0
     load = ViewerLoad(port=8099 + args.shard) if viewer_runs else None
-    viewer: dict = {"runs": viewer_runs}
-    rows, exceptions, leaks = [], [], []
-    rss: list[float] = []
-    fds: list[float] = []
+    pid = os.getpid()
+
+    def write(record: dict) -> None:
+        with log.open("a") as f:
+            f.write(json.dumps({"pid": pid, **record}) + "\n")
+
     for k, i in enumerate(tqdm(mine, desc=f"soak {args.shard}/{args.shards}", unit="run")):
         if load is not None and k == viewer_runs:
-            viewer.update(load.close())
+            write({"viewer": {"runs": viewer_runs, **load.close()}})
             load = None
         if load is not None and k % 5 == 4:
             load.switch()
+        record: dict = {"i": i}
         try:
-            rows.append(one_run(i, args.seed, args.time_limit, args.realtime_every))
+            record.update(one_run(i, args.seed, args.time_limit, args.realtime_every))
         except Exception as err:
-            exceptions.append({"i": i, "error": traceback.format_exception_only(err)[-1].strip()})
+            record["exception"] = traceback.format_exception_only(err)[-1].strip()
+        record["viewer_load"] = load is not None
         if args.clear_caches:  # diagnosis: is the growth JAX's compiled programs?
             jax.clear_caches()
         alive = children()
-        if alive and load is None:  # the viewer's planner may hold an OMPL worker while it runs
-            leaks.append({"i": i, "pids": alive})
-        rss.append(rss_mb())
-        fds.append(open_fds())
+        # the viewer's planner may hold an OMPL worker while it runs
+        record["leaked"] = alive if load is None else []
+        write({**record, "rss_mb": rss_mb(), "open_fds": open_fds()})
     if load is not None:
-        viewer.update(load.close())
-    warm = max(1, len(mine) // 10)
-    half = len(mine) // 2
-    x = np.arange(half, len(mine))
-
-    def slope(v: list[float]) -> float:
-        return float(np.polyfit(x, np.asarray(v[half:], float), 1)[0] * 100) if len(x) > 2 else 0.0
-
-    return {
-        "shard": args.shard,
-        "wall_min": (time.perf_counter() - t0) / 60,
-        "rows": rows,
-        "unhandled_exceptions": exceptions,
-        "leaked_process_events": leaks,
-        "children_at_end": children(),
-        "viewer": viewer,
-        "rss_mb": {
-            "after_warmup": rss[warm - 1],
-            "end": rss[-1],
-            "max": max(rss),
-            "slope": slope(rss),
-        },  # fmt: skip
-        "open_fds": {
-            "after_warmup": fds[warm - 1],
-            "end": fds[-1],
-            "max": max(fds),
-            "slope": slope(fds),
-        },  # fmt: skip
-    }
+        write({"viewer": {"runs": viewer_runs, **load.close()}})
+    write({"end": True, "children_at_end": children(), "wall_min": (time.perf_counter() - t0) / 60})
 
 
-def report(args, shards: list[dict]) -> str:
-    rows = [r for s in shards for r in s["rows"]]
-    exceptions = [e for s in shards for e in s["unhandled_exceptions"]]
-    leaks = sum(len(s["leaked_process_events"]) for s in shards)
-    at_end = sum(len(s["children_at_end"]) for s in shards)
+def trend(values: list[float]) -> dict:
+    """Growth of one process's series after its warm-up (the first quarter of its runs: new
+    methods and scene shapes compile their programs), and the least-squares slope per 100 runs
+    over its second half."""
+    warm = max(1, len(values) // 4)
+    half = len(values) // 2
+    x = np.arange(half, len(values))
+    slope = np.polyfit(x, np.asarray(values[half:], float), 1)[0] * 100 if len(x) > 2 else 0.0
+    return {"after_warmup": values[warm - 1], "end": values[-1], "max": max(values),
+            "slope": float(slope)}  # fmt: skip
+
+
+def report(args) -> str:
+    logs = [read_log(shard_log(args, k)) for k in range(args.shards)]
+    runs = [r for log in logs for r in log if "i" in r]
+    rows = [r for r in runs if "exception" not in r]
+    exceptions = [r for r in runs if "exception" in r]
+    leaks = sum(bool(r["leaked"]) for r in runs)
+    ends = [r for log in logs for r in log if r.get("end")]
+    at_end = sum(len(r["children_at_end"]) for r in ends)
+    views = [r["viewer"] for log in logs for r in log if "viewer" in r]
+    mem, fd = [], []
+    for log in logs:  # each shard's longest process: memory is a process's
+        by_pid: dict[int, list[dict]] = {}
+        for r in log:
+            if "i" in r:
+                by_pid.setdefault(r["pid"], []).append(r)
+        if by_pid:
+            longest = max(by_pid.values(), key=len)
+            mem.append(trend([r["rss_mb"] for r in longest]))
+            fd.append(trend([r["open_fds"] for r in longest]))
     by_method: dict[str, dict[str, int]] = {}
     for r in rows:
         m = by_method.setdefault(r["method"], {"runs": 0})
         m["runs"] += 1
         m[r["reason"]] = m.get(r["reason"], 0) + 1
+    processes = len({(k, r["pid"]) for k, log in enumerate(logs) for r in log})
     summary = {
         "command": f"python scripts/soak.py --n {args.n} --shards {args.shards} --seed "
         f"{args.seed} --time-limit {args.time_limit} --realtime-every {args.realtime_every} "
@@ -246,43 +274,53 @@ def report(args, shards: list[dict]) -> str:
         + (" --clear-caches" if args.clear_caches else ""),
         "device": device_description(),
         "date": today(),
-        "wall_min": max(s["wall_min"] for s in shards),
-        "runs": len(rows),
+        "wall_min": max((r["wall_min"] for r in ends), default=float("nan")),
+        "runs": len(runs),
+        "missing": args.n - len(runs),
+        "processes": processes,
+        "unhandled_exceptions": [{"i": r["i"], "error": r["exception"]} for r in exceptions],
         "nan_runs": sum(r["nan"] for r in rows),
         "limit_violation_steps": sum(r["limit_steps"] for r in rows),
         "realtime_runs": sum(r["mode"] == "realtime" for r in rows),
+        "viewer_runs": sum(r.get("viewer_load", False) for r in runs),
+        "leaked_process_events": leaks,
+        "children_at_end": at_end,
+        "viewer": views,
+        "rss_mb": mem,
+        "open_fds": fd,
         "by_method": by_method,
-        "shards": [{k: v for k, v in s.items() if k != "rows"} for s in shards],
     }
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(summary, indent=1) + "\n")
-    mem = [s["rss_mb"] for s in shards]
-    fd = [s["open_fds"] for s in shards]
-    view = [s["viewer"] for s in shards]
+    atomic_write_text(Path(args.out), json.dumps(summary, indent=1) + "\n")
+    resumed = processes > args.shards
     lines = [
         f"`{summary['command']}` — {summary['device']}; {summary['date']}; "
-        f"{summary['wall_min']:.1f} min wall ({args.shards} process(es), each a long-lived "
-        "process running its share of the scenes in turn).",
+        f"{summary['wall_min']:.1f} min wall of the longest shard ({args.shards} long-lived "
+        "process(es), each running its share of the scenes in turn"
+        + (f"; cut and resumed: {processes} processes in all" if resumed else "")
+        + ").",
         "",
         "| check | result |",
         "|---|---:|",
-        f"| runs (realtime / while the viewer served a client) | {summary['runs']} "
-        f"({summary['realtime_runs']} / {sum(v['runs'] for v in view)}) |",
+        f"| runs (realtime / while the viewer served a client) | {summary['runs']} of {args.n} "
+        f"({summary['realtime_runs']} / {summary['viewer_runs']}) |",
         f"| unhandled exceptions | {len(exceptions)} |",
         f"| runs with a NaN command or state | {summary['nan_runs']} |",
         f"| steps beyond dq_max or moving out of the joint range | "
         f"{summary['limit_violation_steps']} |",
         f"| leaked processes (after a run / at the end) | {leaks} / {at_end} |",
-        "| resident memory per process after warm-up -> end [MB], worst slope over the second "
-        f"half [MB per 100 runs] | {min(m['after_warmup'] for m in mem):.0f}-"
-        f"{max(m['after_warmup'] for m in mem):.0f} -> {min(m['end'] for m in mem):.0f}-"
-        f"{max(m['end'] for m in mem):.0f}, {max(m['slope'] for m in mem):+.1f} |",
+        "| resident memory per process after warm-up (a quarter of its runs) -> end [MB], worst "
+        "slope over the second half [MB per 100 runs] | "
+        f"{min(m['after_warmup'] for m in mem):.0f}-{max(m['after_warmup'] for m in mem):.0f} "
+        f"-> {min(m['end'] for m in mem):.0f}-{max(m['end'] for m in mem):.0f}, "
+        f"{max(m['slope'] for m in mem):+.1f} |",
         f"| open files per process after warm-up -> end, worst slope per 100 runs | "
         f"{max(f['after_warmup'] for f in fd)} -> {max(f['end'] for f in fd)}, "
         f"{max(f['slope'] for f in fd):+.2f} |",
         f"| viewer: bytes read by its clients, scenario switches, client errors | "
-        f"{sum(v.get('bytes_read', 0) for v in view):,} / {sum(v.get('switches', 0) for v in view)}"
-        f" / {sum(len(v.get('client_errors', [])) for v in view)} |",
+        f"{sum(v.get('bytes_read', 0) for v in views):,} / "
+        f"{sum(v.get('switches', 0) for v in views)} / "
+        f"{sum(len(v.get('client_errors', [])) for v in views)} |",
         "",
         "Outcomes per method (short runs: the outcome is not the point): "
         + "; ".join(
@@ -291,7 +329,10 @@ def report(args, shards: list[dict]) -> str:
         ),
     ]
     if exceptions:
-        lines += ["", "Exceptions: " + "; ".join(f"run {e['i']}: {e['error']}" for e in exceptions)]
+        lines += [
+            "",
+            "Exceptions: " + "; ".join(f"run {r['i']}: {r['exception']}" for r in exceptions),
+        ]
     text = "\n".join(lines)
     update_section(args.report, "soak", text, "Reliability")
     return text
@@ -312,28 +353,35 @@ def main() -> None:
         "with it is the compilation cache of new shapes, not a leak)",
     )
     ap.add_argument("--shard", type=int, default=-1, help=argparse.SUPPRESS)  # a worker's index
+    ap.add_argument("--logs", default="out/soak", help="the shards' run logs (resumed if there)")
     ap.add_argument("--out", default="docs/data/soak.json")
     ap.add_argument("--report", default="docs/reliability.md")
     args = ap.parse_args()
     if args.n < 1 or args.time_limit <= 0 or not 0 <= args.viewer_fraction <= 1 or args.shards < 1:
         ap.error("--n >= 1, --time-limit > 0, --viewer-fraction in [0, 1], --shards >= 1")
-    if args.shard >= 0:  # one worker process: its share, as JSON on stdout's last line
-        print(json.dumps(soak(args)), flush=True)
+    Path(args.logs).mkdir(parents=True, exist_ok=True)
+    if args.shard < 0:  # the logs of another command are not resumed
+        keys = ("n", "seed", "time_limit", "realtime_every", "viewer_fraction", "shards")
+        mine = {k: getattr(args, k) for k in keys}
+        stamp = Path(args.logs) / "command.json"
+        if stamp.exists() and json.loads(stamp.read_text()) != mine:
+            ap.error(f"{args.logs} holds the logs of another soak ({stamp.read_text().strip()}); "
+                     "give another --logs")  # fmt: skip
+        atomic_write_text(stamp, json.dumps(mine))
+    if args.shard >= 0:  # one worker process: its share, into its log
+        soak(args)
         return
     if args.shards == 1:
         args.shard = 0
-        shards = [soak(args)]
+        soak(args)
     else:
         procs = [
-            subprocess.Popen(
-                [sys.executable, __file__, *sys.argv[1:], "--shard", str(k)],
-                stdout=subprocess.PIPE,
-                text=True,
-            )  # fmt: skip
+            subprocess.Popen([sys.executable, __file__, *sys.argv[1:], "--shard", str(k)])
             for k in range(args.shards)
         ]
-        shards = [json.loads(p.communicate()[0].strip().splitlines()[-1]) for p in procs]
-    print(report(args, shards))
+        for p in procs:
+            p.wait()
+    print(report(args))
 
 
 if __name__ == "__main__":

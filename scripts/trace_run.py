@@ -48,8 +48,7 @@ def main() -> None:
     sensor = None
     if args.sensor == "camera":
         cams = cameras_from_names(args.cameras)
-        sensor = DepthSensor(sc.obstacles, cams, seed=args.seed,
-                             max_obstacles=world.obstacles.capacity)  # fmt: skip
+        sensor = DepthSensor(sc.obstacles, cams, seed=args.seed)
     run = start_lockstep(sc, planner, world, sensor=sensor)
     spheres = SphereValidity(sc.robot, ())
     lookup = jax.jit(map_distance)

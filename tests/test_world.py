@@ -259,3 +259,58 @@ def test_every_shape_entry_is_whole_and_consistent(name):
 def test_an_unknown_shape_is_refused_by_name():
     with pytest.raises(ObstacleError, match="unknown primitive type 'cone'; expected one of"):
         Obstacle("cone", (0.1,), (0.0, 0.0, 0.0))
+
+
+def test_obstacle_capacity_is_blocks_of_rows():
+    from icf_jax.world.scene import OBSTACLE_BLOCK, obstacle_capacity
+
+    assert [obstacle_capacity(n) for n in (0, 1, 4, 5, 9)] == [4, 4, 4, 8, 12]
+    assert OBSTACLE_BLOCK == 4
+
+
+def test_obstacle_padding_changes_no_field_vector_or_command():
+    """A scene's world with its obstacle set padded to a block (build_world) senses, draws and
+    commands as with one row per obstacle: padding rows are masked, and random field vectors
+    are drawn per row (the first rows of a larger draw are the smaller draw)."""
+    from icf_jax.control import control_command
+    from icf_jax.fields.heuristics import HEURISTICS
+    from icf_jax.planners.cfp import heuristic_field_sets
+    from icf_jax.planners.reactive import reactive_params
+    from icf_jax.robot.kinematics import forward_kinematics
+    from icf_jax.world.scenarios import load_scenario
+    from icf_jax.world.scene import build_world, scene_cloud
+
+    sc = load_scenario("dynamic2")  # two moving obstacles
+    padded = build_world(sc)
+    exact = padded.replace(obstacles=stack_obstacles(sc.obstacles, capacity=2))
+    assert padded.obstacles.capacity == 4
+    assert np.asarray(padded.obstacles.valid).tolist() == [True, True, False, False]
+    f32 = jnp.float32
+    q = jnp.asarray(sc.q_start, f32)
+    dq = jnp.full_like(q, 0.1)
+    kin = forward_kinematics(padded.model, q)
+    points = jnp.concatenate([kin.ee_pos[None], kin.cp_pos])
+    sets = [
+        heuristic_field_sets(
+            w,
+            f32(1.0),
+            f32(0.5),
+            points,
+            jnp.zeros_like(points),
+            kin.ee_pos,
+            jax.random.PRNGKey(3),
+            HEURISTICS,
+        )  # fmt: skip
+        for w in (exact, padded)
+    ]
+    assert sets[1].shape[2] == 4
+    assert_close(sets[1][:, :, :2], sets[0], 1e-6)
+    commands = []
+    for w in (exact, padded):
+        params = reactive_params(w, sc.q_start, "cf")
+        cloud = scene_cloud(w, f32(1.0))
+        commands.append(
+            control_command(params, w.model, q, dq, cloud, w.goal_pos, w.goal_rot, f32(0.0)).dq
+        )
+    assert np.abs(np.asarray(commands[0])).max() > 1e-3
+    assert_close(commands[1], commands[0], 1e-6)

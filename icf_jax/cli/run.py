@@ -170,8 +170,7 @@ def _run(args: argparse.Namespace) -> int:
             from ..world.camera import DepthSensor, cameras_from_names
 
             cameras = cameras_from_names(args.cameras)
-            sensor = DepthSensor(scenario.obstacles, cameras, seed=args.seed,
-                                 max_obstacles=world.obstacles.capacity)  # fmt: skip
+            sensor = DepthSensor(scenario.obstacles, cameras, seed=args.seed)
         result = simulate(
             scenario,
             planner=planner,

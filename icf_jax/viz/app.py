@@ -162,8 +162,7 @@ class Viewer:
             self.method = method
             sensor = None
             if self.cameras:
-                sensor = DepthSensor(self.scenario.obstacles, self.cameras,
-                                     max_obstacles=self.world.obstacles.capacity)  # fmt: skip
+                sensor = DepthSensor(self.scenario.obstacles, self.cameras)
             self.run: LockstepRun = start_lockstep(
                 self.scenario, planner, self.world, sensor=sensor
             )
