@@ -28,6 +28,7 @@ its second half. Writes `docs/data/soak.json` and the "soak" block of `docs/reli
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import subprocess
@@ -59,6 +60,17 @@ CLOSED_LOOP = sorted(METHODS)
 OPEN_LOOP = sorted(GLOBAL_METHODS)
 VIEWER_SCENES = ("static1-compact", "dynamic2-compact", "complex-compact")
 VIEWER_METHODS = ("cfp", "cf", "icf-rrtconnect")
+
+
+COMPILES = {"n": 0}
+
+
+def _count_compiles(event: str, duration_secs: float, **_: str | int) -> None:
+    if "backend_compile" in event:  # one XLA compilation (or a load from the persistent cache)
+        COMPILES["n"] += 1
+
+
+jax.monitoring.register_event_duration_secs_listener(_count_compiles)
 
 
 def rss_mb() -> float:
@@ -214,11 +226,13 @@ def soak(args) -> None:
         if load is not None and k % 5 == 4:
             load.switch()
         record: dict = {"i": i}
+        compiles = COMPILES["n"]
         try:
             record.update(one_run(i, args.seed, args.time_limit, args.realtime_every))
         except Exception as err:
             record["exception"] = traceback.format_exception_only(err)[-1].strip()
         record["viewer_load"] = load is not None
+        record["compiles"] = COMPILES["n"] - compiles
         if args.clear_caches:  # diagnosis: is the growth JAX's compiled programs?
             jax.clear_caches()
         alive = children()
@@ -242,6 +256,16 @@ def trend(values: list[float]) -> dict:
             "slope": float(slope)}  # fmt: skip
 
 
+def steady_growth(runs: list[dict]) -> float | None:
+    """Resident memory added per 100 runs by the runs of one process that compiled nothing
+    (the rest is the compilation cache of new programs, bounded by the distinct shapes);
+    None where the log has no compile counts."""
+    if any("compiles" not in r for r in runs):
+        return None
+    deltas = [b["rss_mb"] - a["rss_mb"] for a, b in itertools.pairwise(runs) if b["compiles"] == 0]
+    return 100 * sum(deltas) / len(deltas) if deltas else 0.0
+
+
 def report(args) -> str:
     logs = [read_log(shard_log(args, k)) for k in range(args.shards)]
     runs = [r for log in logs for r in log if "i" in r]
@@ -260,6 +284,7 @@ def report(args) -> str:
         if by_pid:
             longest = max(by_pid.values(), key=len)
             mem.append(trend([r["rss_mb"] for r in longest]))
+            mem[-1]["steady"] = steady_growth(longest)
             fd.append(trend([r["open_fds"] for r in longest]))
     by_method: dict[str, dict[str, int]] = {}
     for r in rows:
@@ -314,6 +339,13 @@ def report(args) -> str:
         f"{min(m['after_warmup'] for m in mem):.0f}-{max(m['after_warmup'] for m in mem):.0f} "
         f"-> {min(m['end'] for m in mem):.0f}-{max(m['end'] for m in mem):.0f}, "
         f"{max(m['slope'] for m in mem):+.1f} |",
+        "| resident memory added by runs that compiled nothing, worst process [MB per 100 such "
+        "runs] | "
+        + (
+            f"{max(steady):+.1f} ({sum(r.get('compiles', 0) == 0 for r in rows)} such runs) |"
+            if (steady := [m["steady"] for m in mem if m["steady"] is not None])
+            else "not recorded |"
+        ),
         f"| open files per process after warm-up -> end, worst slope per 100 runs | "
         f"{max(f['after_warmup'] for f in fd)} -> {max(f['end'] for f in fd)}, "
         f"{max(f['slope'] for f in fd):+.2f} |",
