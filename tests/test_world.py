@@ -193,7 +193,7 @@ def test_motion_host_and_jitted_agree():
     states = jax.jit(obstacle_states)
     for t in np.linspace(-1, 5, 25):
         pos, _ = states(obs, t)
-        assert_close(pos, [ob.position_at(t) for ob in obs_list], 1e-12)
+        assert_close(pos[: len(obs_list)], [ob.position_at(t) for ob in obs_list], 1e-12)
 
 
 @pytest.mark.parametrize(
@@ -262,7 +262,7 @@ def test_an_unknown_shape_is_refused_by_name():
 
 
 def test_obstacle_capacity_is_blocks_of_rows():
-    from icf_jax.world.scene import OBSTACLE_BLOCK, obstacle_capacity
+    from icf_jax.world.primitives import OBSTACLE_BLOCK, obstacle_capacity
 
     assert [obstacle_capacity(n) for n in (0, 1, 4, 5, 9)] == [4, 4, 4, 8, 12]
     assert OBSTACLE_BLOCK == 4

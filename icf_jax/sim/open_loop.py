@@ -25,6 +25,26 @@ from ..world.scene import build_world
 from .simulate import RunRecorder, RunResult
 
 
+def _poses(model, goal_rot, qs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """End-effector positions (k, 3) and rotation errors to ``goal_rot`` [rad] (k,) of the
+    states ``qs`` (k, n), computed in rows padded to a power of two (at least 64), so that paths
+    of any length share a few compiled programs (a program per path once compiled in every run,
+    ~50 programs of one open-loop run)."""
+    rows = max(64, 1 << (len(qs) - 1).bit_length())
+    padded = np.concatenate([qs, np.repeat(qs[-1:], rows - len(qs), axis=0)])
+    ee, err = _poses_jit(model, goal_rot, jnp.asarray(padded, model.dtype))
+    return np.asarray(ee, np.float64)[: len(qs)], np.asarray(err, np.float64)[: len(qs)]
+
+
+@jax.jit
+def _poses_jit(model, goal_rot, qs):
+    def one(q):
+        kin = forward_kinematics(model, q)
+        return kin.ee_pos, jnp.linalg.norm(rotation_error(goal_rot, kin.ee_rot))
+
+    return jax.vmap(one)(qs)
+
+
 def simulate_global(
     scenario: Scenario,
     planner: str = "rrtconnect",
@@ -91,14 +111,10 @@ def simulate_global(
         result.iteration_ms_median = result.iteration_ms_p99 = response.planning_time * 1e3
         return result
 
-    fk = jax.jit(jax.vmap(lambda q: forward_kinematics(model, q)))
-    ee = np.asarray(fk(jnp.asarray(response.path, model.dtype)).ee_pos, dtype=np.float64)
-    qs = time_path(response.path, ee, np.asarray(model.dq_max), DEFAULTS["v_max"], dt)
-    kin = fk(jnp.asarray(qs, model.dtype))
-    rot = np.asarray(
-        jax.vmap(lambda r: jnp.linalg.norm(rotation_error(world.goal_rot, r)))(kin.ee_rot)
-    )
-    ee_steps = np.asarray(kin.ee_pos, dtype=np.float64)
+    path = np.asarray(response.path, np.float64)
+    ee, _ = _poses(model, world.goal_rot, path)
+    qs = time_path(path, ee, np.asarray(model.dq_max), DEFAULTS["v_max"], dt)
+    ee_steps, rot = _poses(model, world.goal_rot, np.asarray(qs, np.float64))
     for k in range(1, len(qs)):
         loop.iters.append(0.0)  # no per-step computation: the plan is the iteration
         # the pose of the state reached, so the last step can end the run with success

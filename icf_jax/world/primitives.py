@@ -82,12 +82,26 @@ class ObstacleSet(PyTree):
         return int(self.shape.shape[0])
 
 
+# Obstacle capacity in blocks of this many rows: scenes of 1-4 obstacles share their compiled
+# programs (a new count recompiled ~15 programs of a CFP run, ~36 s on a 2-core VM). Padding rows
+# are masked everywhere and random draws are per row (partitionable threefry), so a run is the
+# same at any capacity (tests/test_world.py).
+OBSTACLE_BLOCK = 4
+
+
+def obstacle_capacity(count: int) -> int:
+    """Rows of the obstacle set of a scene of ``count`` obstacles: a multiple of
+    :data:`OBSTACLE_BLOCK`, at least one block."""
+    return max(OBSTACLE_BLOCK, -(-count // OBSTACLE_BLOCK) * OBSTACLE_BLOCK)
+
+
 def stack_obstacles(
     obstacles: Sequence[Obstacle], capacity: int | None = None, dtype: type = jnp.float32
 ) -> ObstacleSet:
-    """Stack obstacles into an :class:`ObstacleSet` of ``capacity`` rows (default: as many)."""
+    """Stack obstacles into an :class:`ObstacleSet` of ``capacity`` rows (default:
+    :func:`obstacle_capacity`)."""
     n = len(obstacles)
-    capacity = n if capacity is None else capacity
+    capacity = obstacle_capacity(n) if capacity is None else capacity
     if capacity < max(n, 1):
         raise ObstacleError(f"{n} obstacles do not fit a capacity of {capacity}")
     size = np.zeros((capacity, 3))

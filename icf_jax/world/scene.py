@@ -43,19 +43,6 @@ def scene_cloud(world: World, t: Float[Array, ""]) -> PointCloud:
     return cloud_at(world.template, world.obstacles, t)
 
 
-# Obstacle capacity in blocks of this many rows: scenes of 1-4 obstacles share their compiled
-# programs (a new count recompiled ~15 programs of a CFP run, ~36 s on a 2-core VM). Padding rows
-# are masked everywhere and random draws are per row (partitionable threefry), so a run is the
-# same at any capacity (tests/test_world.py).
-OBSTACLE_BLOCK = 4
-
-
-def obstacle_capacity(count: int) -> int:
-    """Rows of the obstacle set of a scene of ``count`` obstacles: a multiple of
-    :data:`OBSTACLE_BLOCK`, at least one block."""
-    return max(OBSTACLE_BLOCK, -(-count // OBSTACLE_BLOCK) * OBSTACLE_BLOCK)
-
-
 # A static scene whose cloud has more points than this is range-culled by default: below it the
 # all-points forces are as fast (measured in scripts/bench_control.py).
 CULL_MIN_POINTS = 2048
@@ -71,19 +58,17 @@ def build_world(
 
     ``spacing`` [m] is the surface sampling of the obstacles; the cloud capacity is rounded up to
     a multiple of 512 unless given and the obstacle capacity to a block of rows
-    (:func:`obstacle_capacity`), so similar scenes share compilations. ``cull``: give the
-    world a fixed cloud and its range-culling index (only for scenes whose obstacles are all
-    static); by default when the scene is static and its cloud has more than
-    ``CULL_MIN_POINTS`` points.
+    (:func:`~icf_jax.world.primitives.obstacle_capacity`), so similar scenes share
+    compilations. ``cull``: give the world a fixed cloud and its range-culling index (only for
+    scenes whose obstacles are all static); by default when the scene is static and its cloud
+    has more than ``CULL_MIN_POINTS`` points.
     """
     model = scenario.robot.model()
     if capacity is None:
         count = sum(len(sample_surface(ob, spacing)[0]) for ob in scenario.obstacles)
         capacity = max(512, -(-count // 512) * 512)
     template = cloud_template(scenario.obstacles, spacing, capacity, dtype=model.dtype)
-    obstacles = stack_obstacles(
-        scenario.obstacles, capacity=obstacle_capacity(len(scenario.obstacles))
-    )
+    obstacles = stack_obstacles(scenario.obstacles)
     world = World(
         model=model,
         template=template,
