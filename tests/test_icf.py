@@ -102,6 +102,34 @@ def test_global_planners_alone(static1):
         simulate_global(moving, "prm")
 
 
+def test_open_loop_runs_compile_no_program_after_the_first():
+    """A second open-loop run on another scene (another obstacle count and path length, the
+    same cloud capacity) compiles nothing: each run once compiled ~49 programs (closures over
+    its model, the path's length as a shape), and a long-lived process grew ~50 MB a run (the
+    soak)."""
+    from jax import monitoring
+
+    from icf_jax.world.generator import random_scenario
+
+    counting = {"on": False, "n": 0}
+
+    def count(event: str, duration_secs: float, **_) -> None:
+        if counting["on"] and "backend_compile" in event:
+            counting["n"] += 1
+
+    monitoring.register_event_duration_secs_listener(count)
+    first_scene = random_scenario(100, dynamic_probability=0.0)
+    first = simulate_global(first_scene, "rrtconnect")
+    second_scene = random_scenario(106, dynamic_probability=0.0)
+    assert len(second_scene.obstacles) != len(first_scene.obstacles)
+    counting["on"] = True
+    second = simulate_global(second_scene, "rrtconnect")
+    counting["on"] = False
+    assert first.success and second.success
+    assert len(second.q) != len(first.q)
+    assert counting["n"] == 0
+
+
 def test_time_path_obeys_both_limits():
     path = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 0.5]])
     ee = np.array([[0.0, 0, 0], [0.1, 0, 0], [0.1, 0.3, 0]])

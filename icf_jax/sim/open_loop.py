@@ -27,10 +27,10 @@ from .simulate import RunRecorder, RunResult
 
 def _poses(model, goal_rot, qs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """End-effector positions (k, 3) and rotation errors to ``goal_rot`` [rad] (k,) of the
-    states ``qs`` (k, n), computed in rows padded to a power of two (at least 64), so that paths
-    of any length share a few compiled programs (a program per path once compiled in every run,
-    ~50 programs of one open-loop run)."""
-    rows = max(64, 1 << (len(qs) - 1).bit_length())
+    states ``qs`` (k, n), computed in rows padded to a multiple of 1024 (10 s of control
+    periods), so that paths of any length share one or a few compiled programs (every run once
+    compiled its own: ~49 programs of one open-loop run)."""
+    rows = -(-len(qs) // 1024) * 1024
     padded = np.concatenate([qs, np.repeat(qs[-1:], rows - len(qs), axis=0)])
     ee, err = _poses_jit(model, goal_rot, jnp.asarray(padded, model.dtype))
     return np.asarray(ee, np.float64)[: len(qs)], np.asarray(err, np.float64)[: len(qs)]
