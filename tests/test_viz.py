@@ -404,3 +404,37 @@ def test_viewer_draws_what_the_cameras_see():
         assert 0 < valid.sum() < 0.5 * len(valid)  # a partial view
     finally:
         v.stop()
+
+
+@pytest.mark.slow
+def test_stalled_clients_do_not_starve_a_fresh_one():
+    """30 clients that complete the websocket handshake and never read: a fresh client still
+    receives at least a quarter of what it receives with none (the issue reported an 18x drop;
+    each client has its own sending task in viser, so a stalled one blocks only itself)."""
+    import importlib.util
+
+    import viser
+
+    from icf_jax.viz.app import Viewer
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "viewer_slow_clients.py"
+    spec = importlib.util.spec_from_file_location("viewer_slow_clients", path)
+    assert spec is not None and spec.loader is not None
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    viewer = Viewer("dynamic2-compact", "cf", port=_free_port(), repeat=True)
+    protocol = f"viser-v{viser.__version__}"
+    url = f"ws://127.0.0.1:{viewer.port}"
+    stalled = []
+    try:
+        time.sleep(3.0)  # the first frames
+        alone = tool._fresh_bytes(url, protocol, 4.0)
+        stalled = [tool._stalled_client(viewer.port, protocol) for _ in range(30)]
+        time.sleep(3.0)
+        beside = tool._fresh_bytes(url, protocol, 4.0)
+    finally:
+        for s in stalled:
+            s.close()
+        viewer.stop()
+    assert alone > 100_000, alone
+    assert beside > alone / 4, (alone, beside)
