@@ -4,6 +4,7 @@ silent no-op. Each case runs in a fresh interpreter (the settings are fixed per 
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import textwrap
@@ -68,3 +69,32 @@ def test_a_call_after_the_first_computation_raises():
     )
     assert result.returncode != 0
     assert "must be called before the first JAX computation" in result.stderr
+
+
+def test_compilation_cache_folder_follows_the_settings(tmp_path):
+    """configure_low_latency turns on JAX's persistent cache: JAX's own setting where the user
+    made one, else $ICF_JAX_CACHE (``off``: none), else ~/.cache/icf_jax/xla."""
+    code = """
+        import jax, icf_jax as ij
+        ij.configure_low_latency()
+        print(jax.config.jax_compilation_cache_dir)
+        """
+    env_cases = [
+        ({"ICF_JAX_CACHE": str(tmp_path / "mine")}, str(tmp_path / "mine")),
+        ({"ICF_JAX_CACHE": "off"}, "None"),
+        (
+            {"JAX_COMPILATION_CACHE_DIR": str(tmp_path / "jax"), "ICF_JAX_CACHE": "x"},
+            str(tmp_path / "jax"),
+        ),  # fmt: skip
+        ({"HOME": str(tmp_path)}, str(tmp_path / ".cache" / "icf_jax" / "xla")),
+    ]
+    for extra, expected in env_cases:
+        env = {k: v for k, v in os.environ.items()
+               if k not in ("JAX_COMPILATION_CACHE_DIR", "ICF_JAX_CACHE")}  # fmt: skip
+        env.update(extra)
+        result = subprocess.run(
+            [sys.executable, "-c", textwrap.dedent(code)],
+            capture_output=True, text=True, timeout=300, check=False, env=env,
+        )  # fmt: skip
+        assert result.returncode == 0, result.stderr
+        assert result.stdout.strip().splitlines()[-1] == expected, (extra, result.stdout)
