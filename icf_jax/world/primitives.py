@@ -85,7 +85,7 @@ class ObstacleSet(PyTree):
 # Obstacle capacity in blocks of this many rows: scenes of 1-4 obstacles share their compiled
 # programs (a new count recompiled ~15 programs of a CFP run, ~36 s on a 2-core VM). Padding rows
 # are masked everywhere and random draws are per row (partitionable threefry), so a run is the
-# same at any capacity (tests/test_world.py).
+# same at any capacity up to float rounding (tests/test_world.py).
 OBSTACLE_BLOCK = 4
 
 
