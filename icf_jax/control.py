@@ -363,6 +363,7 @@ class Command(PyTree):
     overflow: Int[Array, ""]
 
 
+@jax.jit
 def control_command(
     params: ControlParams,
     model: RobotModel,

@@ -10,11 +10,14 @@ from pathlib import Path
 
 import jax
 
-# A persistent compilation cache, also for the `icf` subprocesses the CLI tests start.
+# A persistent compilation cache, also for the `icf` subprocesses the CLI tests start. Every
+# program is kept, however quick to compile: a cold suite compiled ~6,000 eager operations
+# (~50 ms each, ~300 s of its ~2,000 CPU-s), and the two xdist workers and the subprocesses
+# then share them.
 os.environ.setdefault(
     "JAX_COMPILATION_CACHE_DIR", str(Path(__file__).resolve().parents[1] / ".jax_cache")
 )
-os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 # The XLA flags `icf run` uses (reassociated, vectorised sums among them), so that in-process
 # tests cover the numerics users get; set before the CPU backend starts.
 from icf_jax.runtime import set_xla_flags  # noqa: E402
@@ -22,7 +25,10 @@ from icf_jax.runtime import set_xla_flags  # noqa: E402
 set_xla_flags()
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+jax.config.update(
+    "jax_persistent_cache_min_compile_time_secs",
+    float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]),
+)
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402

@@ -18,6 +18,7 @@ one) the one that stays free longest wins. Weights are a pytree, so batches can 
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
@@ -92,6 +93,7 @@ class CostStats(PyTree):
     first_hit: Float[Array, ""]  # samples before the first colliding one (= samples if none)
 
 
+@jax.jit
 def trace_stats(
     trace: AgentTrace, world: World, w: CostWeights, skip_first: Bool[Array, ""] | bool = False
 ) -> CostStats:
@@ -137,6 +139,7 @@ def empty_stats(dtype=jnp.float32) -> CostStats:
     )
 
 
+@jax.jit
 def merge_stats(a: CostStats, b: CostStats) -> CostStats:
     """The stats of trace ``a`` continued by trace ``b``."""
     return CostStats(
@@ -152,6 +155,7 @@ def merge_stats(a: CostStats, b: CostStats) -> CostStats:
     )
 
 
+@jax.jit
 def stats_cost(s: CostStats, w: CostWeights) -> CostTerms:
     """The weighted terms of the module docstring's cost from a trace's stats."""
     goal = w.k_goal * s.goal_distance
@@ -176,6 +180,7 @@ def stats_cost(s: CostStats, w: CostWeights) -> CostTerms:
     )
 
 
+@jax.jit
 def trajectory_cost(trace: AgentTrace, world: World, w: CostWeights) -> CostTerms:
     """Cost of one agent's trace (vmap it over a batch of traces)."""
     return stats_cost(trace_stats(trace, world, w), w)

@@ -33,6 +33,7 @@ from .cost import CostTerms, CostWeights, trajectory_cost
 from .rollout import RobotState
 
 
+@jax.jit
 def smooth_cost(
     trace: AgentTrace, world: World, w: CostWeights, temperature: float = 0.005
 ) -> Float[Array, ""]:

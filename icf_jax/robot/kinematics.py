@@ -113,6 +113,7 @@ def _compose(a: Float[Array, "4 4"], b: Float[Array, "4 4"]) -> Float[Array, "4 
     return total(a[:, i : i + 1] * b[i : i + 1, :] for i in range(4))
 
 
+@jax.jit
 def forward_kinematics(model: RobotModel, q: Float[ArrayLike, " num_joints"]) -> Kinematics:
     """World poses of all bodies, joint axes/anchors, end effector, control points and spheres.
 
@@ -194,6 +195,7 @@ def point_jacobians(
     return jnp.swapaxes(lin, 1, 2), jnp.swapaxes(ang, 1, 2)
 
 
+@jax.jit
 def jacobians(model: RobotModel, kin: Kinematics) -> Jacobians:
     """End-effector 6xn Jacobian and the 3xn Jacobians of all body control points."""
     bodies = (model.ee_body, *model.cp_body)
