@@ -24,8 +24,9 @@ per command (0.075 ms with one worker against 0.10-0.13 ms with two, 1000 cloud 
   (tests/conftest.py);
 - one intra-op worker: XLA sizes that pool by the CPU affinity of the thread that starts the CPU
   backend, so the backend is started while this thread is pinned to one core, and the affinity
-  is restored at once. Computations then run on the calling thread, on whichever core the OS
-  gives it; threads started later (the planner's) keep every core. Batched agent rollouts lose
+  is restored at once, for this thread and for the threads the backend started meanwhile.
+  Computations then run on the calling thread, on whichever core the OS gives it; threads
+  started later (the planner's) keep every core. Batched agent rollouts lose
   nothing measurable by it (16 agents x 40 steps x 1000 points: 105 vs 103 ms).
 
 It also keeps compiled programs on disk (:func:`configure_compilation_cache`): a scene's
@@ -106,8 +107,11 @@ def configure_low_latency() -> None:
     set_xla_flags()
     configure_compilation_cache()
     jax.config.update("jax_cpu_enable_async_dispatch", False)
-    # Linux: start the backend pinned to one core (one intra-op worker), then unpin
+    # Linux: start the backend pinned to one core (one intra-op worker), then unpin this thread
+    # and every thread the backend started meanwhile (they inherit the pin: left alone, all of
+    # XLA's threads of every icf process on a host shared its first core)
     cores = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+    before = _threads()
     if cores is not None:
         os.sched_setaffinity(0, {min(cores)})
     try:
@@ -115,4 +119,17 @@ def configure_low_latency() -> None:
     finally:
         if cores is not None:
             os.sched_setaffinity(0, cores)
+            for tid in _threads() - before:
+                try:
+                    os.sched_setaffinity(tid, cores)
+                except OSError:  # a thread that ended meanwhile
+                    pass
     _state["configured"] = True
+
+
+def _threads() -> set[int]:
+    """This process's thread ids (Linux; empty elsewhere)."""
+    try:
+        return {int(t) for t in os.listdir("/proc/self/task")}
+    except OSError:
+        return set()

@@ -25,6 +25,8 @@ def _python(code: str) -> subprocess.CompletedProcess[str]:
 
 
 def test_work_runs_on_the_calling_thread_and_affinity_is_kept():
+    """The low-latency settings: computations on the calling thread, and every thread of the
+    process back on all the cores it had."""
     result = _python(
         """
         import os
@@ -53,6 +55,14 @@ def test_work_runs_on_the_calling_thread_and_affinity_is_kept():
         main = used.pop(os.getpid())
         print(main, sum(used.values()))
         assert main > 0 and sum(used.values()) <= 0.1 * main, (main, used)
+        # no thread the backend started keeps the pin it was started under: else every icf
+        # process of a many-core host ran XLA's threads on one core
+        pinned = {
+            t: os.sched_getaffinity(int(t))
+            for t in os.listdir("/proc/self/task")
+            if os.sched_getaffinity(int(t)) != before
+        }
+        assert not pinned, pinned
         """
     )
     assert result.returncode == 0, result.stdout + result.stderr
