@@ -122,6 +122,7 @@ class CPForces(PyTree):
     closest_index: Array
 
 
+@jax.jit
 def cp_forces(
     cloud: PointCloud,
     x: Float[Array, "k 3"],
@@ -324,6 +325,7 @@ def velocity_field_vectors(
     return jnp.stack(_cross(t, n), axis=-1)
 
 
+@jax.jit
 def cp_forces_rigid(
     cloud: PointCloud,
     x: Float[Array, "k 3"],

@@ -21,6 +21,8 @@ b = +z. Every result is a unit vector.
 
 from __future__ import annotations
 
+from functools import partial
+
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
@@ -56,6 +58,7 @@ def _closest_per_obstacle(cloud: PointCloud, x: Array, num_obstacles: int):
     return cloud.points[k], cloud.normals[k], cloud.velocities[k], found
 
 
+@partial(jax.jit, static_argnames=("heuristic", "num_obstacles"))
 def field_vectors(
     heuristic: str,
     cloud: PointCloud,

@@ -11,6 +11,8 @@ to the attraction it creates local minima — the failure mode the circular fiel
 
 from __future__ import annotations
 
+from functools import partial
+
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
@@ -19,6 +21,7 @@ from ..world.cloud import PointCloud
 from .circular import MIN_DISTANCE, safe_norm
 
 
+@partial(jax.jit, static_argnames=("num_obstacles",))
 def apf_force(
     cloud: PointCloud,
     x: Float[Array, " 3"],

@@ -135,6 +135,7 @@ def _flat(spec: GridSpec, c: Int[Array, "... 3"]) -> Int[Array, " ..."]:
     return (c[..., 0] * spec.dims[1] + c[..., 1]) * spec.dims[2] + c[..., 2]
 
 
+@jax.jit
 def build_index(cloud: PointCloud, spec: GridSpec) -> CloudIndex:
     """Sort ``cloud``'s valid points by cell (jittable; invalid and out-of-box points last)."""
     if cloud.points.ndim != 2:
@@ -244,6 +245,7 @@ def _prefix_sum(a: Int[Array, "k m"]) -> Int[Array, "k m"]:
     return (inner + (before - totals)[..., None]).reshape(k, m).astype(a.dtype)
 
 
+@jax.jit
 def gather(index: CloudIndex, x: Float[Array, "k 3"]) -> Neighbours:
     """The points of every cell within ``spec.radius`` of each of the K points ``x`` (jittable).
 
@@ -294,6 +296,7 @@ def gather(index: CloudIndex, x: Float[Array, "k 3"]) -> Neighbours:
     )
 
 
+@jax.jit
 def gather_cloud(index: CloudIndex, nb: Neighbours) -> PointCloud:
     """The candidate points as a per-query cloud: arrays (k, m, ...) instead of (n, ...).
 

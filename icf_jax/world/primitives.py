@@ -160,6 +160,7 @@ def obstacle_states(
     )
 
 
+@jax.jit
 def signed_distance(
     shape: Int[ArrayLike, ""],
     size: Float[ArrayLike, " 3"],
@@ -175,6 +176,7 @@ def signed_distance(
     return jnp.select([shape == i for i in range(len(SHAPE_NAMES))], cases, cases[-1])
 
 
+@jax.jit
 def scene_signed_distance(
     obs: ObstacleSet, positions: Float[Array, "n 3"], points: Float[Array, "m 3"]
 ) -> Float[Array, "m n"]:

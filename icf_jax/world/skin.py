@@ -25,6 +25,9 @@ belong in it); the caller grows the slots and rebuilds, so nothing is silently d
 
 from __future__ import annotations
 
+from functools import partial
+
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
@@ -47,6 +50,7 @@ class SkinList(PyTree):
     index_overflow: Int[Array, ""]
 
 
+@partial(jax.jit, static_argnames=("slots",))
 def build_skin(
     index: CloudIndex,
     x: Float[Array, "k 3"],
