@@ -177,6 +177,12 @@ def _evaluate(
     return final, trace, stats, terms
 
 
+def _host_params(params: ControlParams) -> tuple[np.ndarray, list[np.ndarray]]:
+    """``params``' field vectors and its other leaves (gains, references) as NumPy arrays."""
+    rest = jax.tree.leaves(params.replace(field=None))
+    return np.asarray(params.field), [np.asarray(x) for x in rest]
+
+
 class AgentPool:
     """Slots of agents over one world; see the module docstring for the rules."""
 
@@ -187,6 +193,8 @@ class AgentPool:
         self.config = config or PoolConfig()
         self.weights = weights or default_cost_weights(world.model.dtype)
         self.slots: list[Agent | None] = [None] * self.config.capacity
+        # per slot: (its agent, that agent's parameters in NumPy); see _host_params
+        self._host: dict[int, tuple[Agent, np.ndarray, list[np.ndarray]]] = {}
         self.best: int | None = None
         self.last: Evaluation | None = None
         self.fresh: set[int] = set()  # slots filled since the last evaluation
@@ -206,20 +214,29 @@ class AgentPool:
         agent = self.slots[slot]
         return agent is not None and agent.pinned
 
+    def _host_params(self, slot: int) -> tuple[np.ndarray, list[np.ndarray]]:
+        """The field vectors and the other parameters of slot ``slot``'s agent as NumPy, kept
+        while that agent holds the slot (every admission compares a newcomer with all slots:
+        converting them anew each time cost ~1 ms per admission)."""
+        agent = self.slots[slot]
+        assert agent is not None
+        entry = self._host.get(slot)
+        if entry is None or entry[0] is not agent:
+            entry = (agent, *_host_params(agent.params))
+            self._host[slot] = entry
+        return entry[1], entry[2]
+
     def _is_duplicate(self, params: ControlParams, leaving: int | None = None) -> bool:
         """Same gains and field vectors within ``duplicate`` (max abs difference) as an agent
         that stays (the agent of slot ``leaving``, which the newcomer replaces, does not)."""
-        field = np.asarray(params.field)
-        gains = [np.asarray(x) for x in jax.tree.leaves(params.replace(field=params.field[:0]))]
+        field, gains = _host_params(params)
         for i, a in enumerate(self.slots):
-            if i == leaving:
+            if i == leaving or a is None:
                 continue
-            if a is None or np.max(np.abs(np.asarray(a.params.field) - field)) >= (
-                self.config.duplicate
-            ):
+            other_field, other = self._host_params(i)
+            if np.max(np.abs(other_field - field)) >= self.config.duplicate:
                 continue
-            other = jax.tree.leaves(a.params.replace(field=a.params.field[:0]))
-            if all(np.array_equal(x, np.asarray(y)) for x, y in zip(gains, other, strict=True)):
+            if all(np.array_equal(x, y) for x, y in zip(gains, other, strict=True)):
                 return True
         return False
 
