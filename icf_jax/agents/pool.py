@@ -193,7 +193,7 @@ class AgentPool:
         self.config = config or PoolConfig()
         self.weights = weights or default_cost_weights(world.model.dtype)
         self.slots: list[Agent | None] = [None] * self.config.capacity
-        # per slot: (its agent, that agent's parameters in NumPy); see _host_params
+        # per slot: (its agent, that agent's parameters in NumPy); see _slot_params
         self._host: dict[int, tuple[Agent, np.ndarray, list[np.ndarray]]] = {}
         self.best: int | None = None
         self.last: Evaluation | None = None
@@ -214,10 +214,10 @@ class AgentPool:
         agent = self.slots[slot]
         return agent is not None and agent.pinned
 
-    def _host_params(self, slot: int) -> tuple[np.ndarray, list[np.ndarray]]:
+    def _slot_params(self, slot: int) -> tuple[np.ndarray, list[np.ndarray]]:
         """The field vectors and the other parameters of slot ``slot``'s agent as NumPy, kept
         while that agent holds the slot (every admission compares a newcomer with all slots:
-        converting them anew each time cost ~1 ms per admission)."""
+        converting them anew each time cost ~1 ms per admission under cProfile)."""
         agent = self.slots[slot]
         assert agent is not None
         entry = self._host.get(slot)
@@ -233,7 +233,7 @@ class AgentPool:
         for i, a in enumerate(self.slots):
             if i == leaving or a is None:
                 continue
-            other_field, other = self._host_params(i)
+            other_field, other = self._slot_params(i)
             if np.max(np.abs(other_field - field)) >= self.config.duplicate:
                 continue
             if all(np.array_equal(x, y) for x, y in zip(gains, other, strict=True)):
