@@ -17,6 +17,7 @@ import numpy as np
 
 from ..robot.source import RobotSource
 from ..world.obstacles import Obstacle
+from . import native
 from .validity import MapSnapshot, MapValidity, SphereValidity
 
 PLANNERS = ("prm", "rrtstar", "rrtconnect")
@@ -139,20 +140,32 @@ def plan(request: PlanRequest) -> PlanResponse:
         bounds.setHigh(i, float(hi[i]))
     space.setBounds(bounds)
     setup = og.SimpleSetup(space)
-    buf = np.empty(n)
+    si = setup.getSpaceInformation()
+    si.setStateValidityCheckingResolution(request.resolution)
+    fast = checker.native
+    if fast is not None:  # states and whole motions in C: one call per motion
+        extent = float(np.linalg.norm(hi - lo))  # RealVectorStateSpace.getMaximumExtent
+        segment = request.resolution * extent  # OMPL's longest valid segment
+        fast.set_segment(segment, native.max_segments(extent, segment))
 
-    def valid(state) -> bool:
-        for i in range(n):
-            buf[i] = state[i]
-        return checker.valid(buf)
+        def valid(state) -> bool:
+            return fast.valid_values(state[0:n])
+
+        motions = _motion_validator(ob)(si, fast, n)
+        si.setMotionValidator(motions)
+    else:
+        buf = np.empty(n)
+
+        def valid(state) -> bool:
+            for i in range(n):
+                buf[i] = state[i]
+            return checker.valid(buf)
 
     setup.setStateValidityChecker(valid)
     start, goal = space.allocState(), space.allocState()
     for i in range(n):
         start[i], goal[i] = float(ends["start"][i]), float(ends["goal"][i])
     setup.setStartAndGoalStates(start, goal)
-    si = setup.getSpaceInformation()
-    si.setStateValidityCheckingResolution(request.resolution)
     planner = {"prm": og.PRM, "rrtstar": og.RRTstar, "rrtconnect": og.RRTConnect}[request.planner]
     setup.setPlanner(planner(si))
     t0 = time.perf_counter()
@@ -166,6 +179,27 @@ def plan(request: PlanRequest) -> PlanResponse:
     raw = np.array([[path.getState(k)[i] for i in range(n)] for k in range(path.getStateCount())])
     states = resample(raw, request.num_states)
     return response("solved", states, time.perf_counter() - t0)
+
+
+_MOTIONS: list[type] = []
+
+
+def _motion_validator(ob) -> type:
+    """An ``ob.MotionValidator`` subclass whose ``checkMotion`` is one call of the compiled
+    checker (made once: OMPL is imported only inside :func:`plan`)."""
+    if not _MOTIONS:
+
+        class CompiledMotions(ob.MotionValidator):
+            def __init__(self, si, checker: native.SphereChecker, n: int) -> None:
+                super().__init__(si)
+                self._motion, self._n = checker.motion_values, n
+
+            def checkMotion(self, s1, s2) -> bool:  # noqa: N802  (OMPL's name)
+                n = self._n
+                return self._motion(s1[0:n], s2[0:n])
+
+        _MOTIONS.append(CompiledMotions)
+    return _MOTIONS[0]
 
 
 def resample(path: np.ndarray, num_states: int) -> np.ndarray:

@@ -1,14 +1,18 @@
 """Validity of joint configurations: the robot's collision spheres against static primitives.
 
-Two paths over the same geometry (the robot's sphere geoms, the primitives at fixed positions):
+Three paths over the same geometry (the robot's sphere geoms, the primitives at fixed positions):
 
-- :meth:`SphereValidity.valid` — the planner's check: MuJoCo's C collision pipeline
-  (``mj_kinematics`` + ``mj_collision``, broad phase and sphere-primitive narrow phase) on a
-  model where only robot-sphere/obstacle pairs can collide and the obstacles carry the margin, so
-  a contact exists exactly when a sphere is within ``margin`` of an obstacle;
-- :meth:`SphereValidity.clearance` / :meth:`clearance_batch` — the clearance value: a NumPy
-  signed-distance function of every sphere to every primitive, vectorised over spheres,
-  obstacles and configurations (tested against the JAX SDF and the judge).
+- the compiled checker (:mod:`~icf_jax.global_planning.native`, C through ctypes): the planner's
+  :meth:`SphereValidity.valid`, :meth:`~SphereValidity.clearance` and whole motions
+  (:attr:`SphereValidity.native`), where a C compiler is available;
+- :meth:`SphereValidity.valid_mujoco` — MuJoCo's C collision pipeline (``mj_kinematics`` +
+  ``mj_collision``, broad phase and sphere-primitive narrow phase) on a model where only
+  robot-sphere/obstacle pairs can collide and the obstacles carry the margin, so a contact exists
+  exactly when a sphere is within ``margin`` of an obstacle: ``valid`` without a compiler, and
+  the reference the compiled checker is tested against;
+- :func:`primitive_distance` — a NumPy signed-distance function of every sphere to every
+  primitive, vectorised over spheres, obstacles and configurations: ``clearance`` without a
+  compiler (tested against the JAX SDF and the judge).
 
 :class:`MapValidity` makes the same checks against a sensed :class:`~icf_jax.world.
 distance_map.DistanceMap` (a run with cameras): sphere centres by ``mj_kinematics``, distances
@@ -38,6 +42,7 @@ from ..world.map_lookup import (
 )
 from ..world.obstacles import Motion, Obstacle
 from ..world.shapes import SHAPES
+from . import native
 
 if TYPE_CHECKING:
     from ..world.distance_map import DistanceMap
@@ -84,7 +89,7 @@ class SphereValidity:
         self.size = size
         self.pos = np.array([ob.pos for ob in obstacles], dtype=float).reshape(-1, 3)
         self.rot = np.array([ob.rot for ob in obstacles], dtype=float).reshape(-1, 3, 3)
-        self.checks = 0
+        self._checks = 0
         # collision filter: robot spheres (contype 1) against obstacles (conaffinity 1) only
         m = self.mj
         m.geom_contype[:] = 0
@@ -95,6 +100,17 @@ class SphereValidity:
         m.geom_margin[obstacle_geoms] = self.margin
         m.geom_margin[self.spheres] = 0.0
         self._nq = m.nq
+        lib = native.library()
+        self.native: native.SphereChecker | None = None
+        if lib is not None:
+            self.native = native.SphereChecker(
+                lib, m, self.spheres, m.nq, self.shape, size, self.pos, self.rot, self.margin
+            )
+
+    @property
+    def checks(self) -> int:
+        """States checked so far (by any path, motions' states included)."""
+        return self._checks + (self.native.checks if self.native is not None else 0)
 
     def sphere_centres(self, q: np.ndarray) -> np.ndarray:
         self.data.qpos[: len(q)] = q
@@ -103,9 +119,12 @@ class SphereValidity:
 
     def clearance(self, q: np.ndarray) -> float:
         """Minimum over spheres and obstacles of (signed distance - radius); inf without any."""
-        self.checks += 1
         if len(self.shape) == 0:
+            self._checks += 1
             return float("inf")
+        if self.native is not None:
+            return self.native.clearance(q)
+        self._checks += 1
         centres = self.sphere_centres(np.asarray(q, dtype=float))
         d = primitive_distance(self.shape, self.size, self.pos, self.rot, centres)
         return float(np.min(d - self.radius[:, None]))
@@ -113,9 +132,12 @@ class SphereValidity:
     def clearance_batch(self, qs: np.ndarray) -> np.ndarray:
         """:meth:`clearance` of many configurations (k, n) at once: (k,)."""
         qs = np.atleast_2d(np.asarray(qs, dtype=float))
-        self.checks += len(qs)
         if len(self.shape) == 0:
+            self._checks += len(qs)
             return np.full(len(qs), np.inf)
+        if self.native is not None:
+            return self.native.clearance_batch(qs)
+        self._checks += len(qs)
         centres = np.stack([self.sphere_centres(q).copy() for q in qs])  # (k, s, 3)
         k, s = centres.shape[:2]
         d = primitive_distance(self.shape, self.size, self.pos, self.rot, centres.reshape(-1, 3))
@@ -123,7 +145,13 @@ class SphereValidity:
 
     def valid(self, q: np.ndarray) -> bool:
         """True if every sphere is more than ``margin`` from every obstacle."""
-        self.checks += 1
+        if self.native is not None:
+            return self.native.valid(q)
+        return self.valid_mujoco(q)
+
+    def valid_mujoco(self, q: np.ndarray) -> bool:
+        """:meth:`valid` through MuJoCo's collision pipeline (no compiler needed)."""
+        self._checks += 1
         self.data.qpos[: self._nq] = q
         mujoco.mj_kinematics(self.mj, self.data)
         mujoco.mj_collision(self.mj, self.data)
@@ -229,6 +257,7 @@ class MapValidity:
         self.sensed = MapSnapshot.of(sensed)  # NumPy float64 once, not at every check
         self.radius, self.margin = kin.radius, float(margin)
         self.checks = 0
+        self.native = None  # no compiled checker against maps (yet)
 
     def clearance(self, q: np.ndarray) -> float:
         """Minimum over spheres of (map distance - radius) [m]."""

@@ -9,9 +9,11 @@ the cloud sampler, the judge's MuJoCo model and the viewer all dispatch through 
 
 Adding a primitive is one entry here: size convention, ``distance(xp, local, size)`` on points
 in the obstacle's frame (``local`` (..., 3), ``size`` (..., 3) zero-padded, broadcastable),
-``sample(size, spacing)`` -> (points, normals) in its frame, ``bounding_radius(size)``, the
-``mujoco.mjtGeom`` member name with MuJoCo's size convention, and ``draw`` (the viser method
-and its keyword arguments from the size). An unknown shape name is refused by ``Obstacle``.
+``sample(size, spacing)`` -> (points, normals) in its frame, ``bounding_radius(size)``,
+``half_extent(size)`` (the half sizes of its bounding box in its frame), the
+``mujoco.mjtGeom`` member name with MuJoCo's size convention, ``draw`` (the viser method
+and its keyword arguments from the size) and ``c_distance`` (the distance in C, for the
+pre-planner's compiled checker). An unknown shape name is refused by ``Obstacle``.
 """
 
 from __future__ import annotations
@@ -105,8 +107,13 @@ class Shape:
     distance: Callable[[Any, Any, Any], Any]
     sample: Callable[[np.ndarray, float], tuple[np.ndarray, np.ndarray]]
     bounding_radius: Callable[[np.ndarray], float]
+    half_extent: Callable[[np.ndarray], tuple[float, float, float]]  # local bounding box [m]
     mj_geom: str  # a mujoco.mjtGeom member; MuJoCo's size convention is ours
     draw: tuple[str, Callable[[np.ndarray], dict[str, Any]]]  # viser scene method, its kwargs
+    # the same distance as a C statement block over ``const double *p`` (local point) and
+    # ``const double *s`` (sizes) that returns it: the compiled planner checker's
+    # (global_planning/sphere_check.c provides norm3(v) and norm2(a, b))
+    c_distance: str
 
 
 SHAPES: dict[str, Shape] = {
@@ -115,24 +122,33 @@ SHAPES: dict[str, Shape] = {
         _sphere_distance,
         _sphere_sample,
         lambda s: float(s[0]),
+        lambda s: (float(s[0]),) * 3,
         "mjGEOM_SPHERE",
         ("add_icosphere", lambda s: {"radius": float(s[0])}),
+        "return norm3(p) - s[0];",
     ),
     "box": Shape(  # size (half_x, half_y, half_z)
         3,
         _box_distance,
         _box_sample,
         lambda s: float(np.linalg.norm(s[:3])),
+        lambda s: (float(s[0]), float(s[1]), float(s[2])),
         "mjGEOM_BOX",
         ("add_box", lambda s: {"dimensions": tuple(2 * float(x) for x in s[:3])}),
+        "double a = fabs(p[0]) - s[0], b = fabs(p[1]) - s[1], c = fabs(p[2]) - s[2];"
+        " double o[3] = {fmax(a, 0.0), fmax(b, 0.0), fmax(c, 0.0)};"
+        " return norm3(o) + fmin(fmax(a, fmax(b, c)), 0.0);",
     ),
     "cylinder": Shape(  # size (radius, half_height), about the local z axis
         2,
         _cylinder_distance,
         _cylinder_sample,
         lambda s: float(math.hypot(s[0], s[1])),
+        lambda s: (float(s[0]), float(s[0]), float(s[1])),
         "mjGEOM_CYLINDER",
         ("add_cylinder", lambda s: {"radius": float(s[0]), "height": 2 * float(s[1])}),
+        "double a = norm2(p[0], p[1]) - s[0], b = fabs(p[2]) - s[1];"
+        " return norm2(fmax(a, 0.0), fmax(b, 0.0)) + fmin(fmax(a, b), 0.0);",
     ),
 }
 SHAPE_NAMES = tuple(SHAPES)  # the index of a shape in ObstacleSet.shape
