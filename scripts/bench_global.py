@@ -1,15 +1,21 @@
-"""Benchmark: global pre-planning — validity checks per second, planning time per planner, and
-the time of one field-vector extraction (Algorithms 1 and 2) for 5 control points x obstacles.
+"""Benchmark: global pre-planning — validity checks per second and planning time per planner,
+with the compiled checker (``global_planning/native.py``) and the MuJoCo path before it in the
+same run, on our scenes and the shared MotionBenchMaker problems; and the time of one
+field-vector extraction (Algorithms 1 and 2) for 5 control points x obstacles.
 
-    python scripts/bench_global.py [--repeats 5] [--budget 2.0]
+    python scripts/bench_global.py [--repeats 3] [--budget 0.5] [--mbm-first 20]
 
-Writes docs/benchmarks.md (section ``global``).
+Planning goes through the public ``plan(PlanRequest(...))`` (what the ICF planners' worker and
+``icf bench mbm`` call: solve, then 0.05 s of simplification at most). Writes
+docs/benchmarks.md (section ``global``).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import jax
@@ -18,8 +24,9 @@ import numpy as np
 
 import icf_jax as ij
 from icf_jax.bench.report import device_description, today, update_section
+from icf_jax.global_planning import native, ompl_plan
 from icf_jax.global_planning.extraction import extract_field_vectors
-from icf_jax.global_planning.ompl_plan import PLANNERS, RESOLUTION, PlanRequest, plan
+from icf_jax.global_planning.ompl_plan import PLANNERS, PlanRequest, plan
 from icf_jax.global_planning.validity import SphereValidity
 from icf_jax.world.cloud import cloud_at
 from icf_jax.world.scene import build_world
@@ -27,76 +34,146 @@ from icf_jax.world.scene import build_world
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
 SCENES = ("static1-compact", "static2-compact", "complex-compact")
 PLAN_SCENES = (*SCENES, "static2")  # the paper-scale static2: its 4 cm wall needs the resolution
-PREVIOUS_RESOLUTION = 0.01  # OMPL's default, used until 2026-12-15
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "mbm" / "problems"
+FAMILIES = ("bookshelf_small_panda", "box_panda", "table_pick_panda")
+CHECKERS = ("mujoco", "compiled")
 
 
-def checks_per_second(sc, n: int = 20000) -> tuple[float, float]:
-    checker = SphereValidity(sc.robot, sc.obstacles, 0.005)
-    model = sc.robot.model()
-    qs = np.random.default_rng(0).uniform(
-        np.asarray(model.q_lower), np.asarray(model.q_upper), (n, 7)
+@contextlib.contextmanager
+def checker(kind: str) -> Iterator[None]:
+    """Plans and checkers made inside use the compiled checker or, as before it, MuJoCo's
+    pipeline per state (the library's no-compiler path)."""
+    saved = list(native._LIB)
+    native.library()
+    if kind == "mujoco":
+        native._LIB[:] = [None]
+    ompl_plan._CHECKERS.clear()
+    try:
+        yield
+    finally:
+        native._LIB[:] = saved
+        ompl_plan._CHECKERS.clear()
+
+
+def check_rates(robot, obstacles, n: int = 20000) -> tuple[float, float, float]:
+    """Checks/s: MuJoCo's pipeline from Python, the compiled check from Python, and the
+    compiled check in one batched call (the kernel alone), on uniform random states."""
+    v = SphereValidity(robot, obstacles, 0.005)
+    assert v.native is not None, "no compiled checker (no C compiler?)"
+    lo, hi = v.mj.jnt_range[: v.mj.nq].T
+    qs = np.random.default_rng(0).uniform(lo, hi, (n, v.mj.nq))
+    rates = []
+    for fn in (v.valid_mujoco, v.native.valid):
+        t0 = time.perf_counter()
+        for q in qs[: n // 4]:
+            fn(q)
+        rates.append((n // 4) / (time.perf_counter() - t0))
+    t0 = time.perf_counter()
+    v.native.valid_batch(qs)
+    rates.append(n / (time.perf_counter() - t0))
+    return rates[0], rates[1], rates[2]
+
+
+def mbm_problems(first: int) -> list:
+    from icf_jax.bench.suite import _mbm_scenario
+    from icf_jax.world.mbm import default_mbm_urdf
+
+    if not SHARED.is_dir():
+        print(f"no MotionBenchMaker problems at {SHARED}: skipped")
+        return []
+    urdf = str(default_mbm_urdf(SHARED))
+    return [
+        _mbm_scenario(str(SHARED), f"{fam}/scene{i:04d}", urdf)
+        for fam in FAMILIES
+        for i in range(1, first + 1)
+    ]
+
+
+def request(sc, planner: str, budget: float) -> PlanRequest:
+    return PlanRequest(
+        sc.robot,
+        tuple(sc.obstacles),
+        tuple(float(x) for x in sc.q_start),
+        tuple(float(x) for x in sc.q_goal),
+        planner,
+        budget,
     )
-    t0 = time.perf_counter()
-    for q in qs:
-        checker.valid(q)
-    valid_rate = n / (time.perf_counter() - t0)
-    t0 = time.perf_counter()
-    checker.clearance_batch(qs[:2000])
-    batch_rate = 2000 / (time.perf_counter() - t0)
-    return valid_rate, batch_rate
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--budget", type=float, default=2.0)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--budget", type=float, default=0.5)
+    parser.add_argument("--mbm-first", type=int, default=20, help="problems per MBM family")
     parser.add_argument("--no-write", action="store_true")
     args = parser.parse_args()
     device = device_description()
     print(f"device: {device}")
+    problems = mbm_problems(args.mbm_first)
     lines = [
-        "Validity checks per second (collision spheres against the scene's primitives):",
+        "Validity checks per second (collision spheres against the scene's primitives, margin "
+        "5 mm, uniform random states):",
         "",
-        "| scene | obstacles | `valid` (MuJoCo collision pipeline) [1/s] "
-        "| `clearance_batch` (NumPy SDF) [1/s] |",
-        "|---|---:|---:|---:|",
+        "| scene | obstacles | MuJoCo pipeline, per call [1/s] | compiled, per call [1/s] "
+        "| compiled, batched (kernel) [1/s] |",
+        "|---|---:|---:|---:|---:|",
     ]
-    for name in SCENES:
-        sc = ij.load_scenario(name)
-        v, b = checks_per_second(sc)
-        lines.append(f"| {name} | {len(sc.obstacles)} | {v:,.0f} | {b:,.0f} |")
+    rate_scenes = [(name, ij.load_scenario(name)) for name in SCENES]
+    rate_scenes += [(p.name, p) for p in problems[:: args.mbm_first]]  # each family's first
+    for name, sc in rate_scenes:
+        a, b, c = check_rates(sc.robot, sc.obstacles)
+        lines.append(f"| {name} | {len(sc.obstacles)} | {a:,.0f} | {b:,.0f} | {c:,.0f} |")
         print(lines[-1])
     lines += [
         "",
-        f"Planning time from start to goal configuration ({args.repeats} plans each, budget "
-        f"{args.budget} s, margin 5 mm; RRT* always uses its whole budget), at the validity "
-        f"resolution used until 2026-12-15 ({PREVIOUS_RESOLUTION}) and the current one "
-        f"({RESOLUTION}), in the same run:",
+        f"Planning time on our scenes ({args.repeats} plans each, budget {args.budget} s, "
+        "margin 5 mm, resolution 0.002; RRT* always uses its whole budget), both checkers in "
+        "the same run:",
         "",
-        "| scene | planner | resolution | solved | median time [s] | max time [s] "
-        "| median checks/s |",
-        "|---|---|---:|---:|---:|---:|---:|",
+        "| scene | planner | checker | solved | median time [s] | max time [s] | median checks/s |",
+        "|---|---|---|---:|---:|---:|---:|",
     ]
     for name in PLAN_SCENES:
         sc = ij.load_scenario(name)
         for planner in PLANNERS:
-            for resolution in (PREVIOUS_RESOLUTION, RESOLUTION):
-                request = PlanRequest(
-                    sc.robot,
-                    tuple(sc.obstacles),
-                    tuple(sc.q_start),
-                    tuple(sc.q_goal),
-                    planner,
-                    args.budget,
-                    resolution,
-                )
-                res = [plan(request) for _ in range(args.repeats)]
+            for kind in CHECKERS:
+                with checker(kind):
+                    res = [plan(request(sc, planner, args.budget)) for _ in range(args.repeats)]
                 times = [r.planning_time for r in res]
                 rate = np.median([r.checks_per_s for r in res])
                 ok = sum(r.solved for r in res)
                 lines.append(
-                    f"| {name} | {planner} | {resolution} | {ok}/{len(res)} "
-                    f"| {np.median(times):.3f} | {max(times):.3f} | {rate:,.0f} |"
+                    f"| {name} | {planner} | {kind} | {ok}/{len(res)} "
+                    f"| {np.median(times):.4f} | {max(times):.4f} | {rate:,.0f} |"
+                )
+                print(lines[-1])
+    if problems:
+        lines += [
+            "",
+            f"MotionBenchMaker: the first {args.mbm_first} problems of each of the three shared "
+            f"families ({len(problems)} problems, one plan each, budget {args.budget} s as in "
+            "`icf bench mbm`), both checkers in the same run; times are solve + simplification "
+            "(at most 0.05 s), as the planners receive them:",
+            "",
+            "| planner | checker | solved | median time [ms] | p90 time [ms] "
+            "| median checks | median checks/s |",
+            "|---|---|---:|---:|---:|---:|---:|",
+        ]
+        for planner in PLANNERS:
+            for kind in CHECKERS:
+                with checker(kind):
+                    res = [plan(request(sc, planner, args.budget)) for sc in problems]
+                solved = [r for r in res if r.solved]
+                times = np.array([r.planning_time for r in solved]) * 1e3
+                med, p90 = (
+                    (f"{np.median(times):.1f}", f"{np.percentile(times, 90):.1f}")
+                    if len(times)
+                    else ("-", "-")
+                )
+                lines.append(
+                    f"| {planner} | {kind} | {len(solved)}/{len(res)} | {med} | {p90} "
+                    f"| {np.median([r.checks for r in res]):,.0f} "
+                    f"| {np.median([r.checks_per_s for r in res]):,.0f} |"
                 )
                 print(lines[-1])
     lines += [
@@ -131,7 +208,8 @@ def main() -> None:
         [
             "### Global pre-planning",
             "",
-            f"`python scripts/bench_global.py --repeats {args.repeats} --budget {args.budget}`. "
+            f"`python scripts/bench_global.py --repeats {args.repeats} --budget {args.budget} "
+            f"--mbm-first {args.mbm_first}`. "
             f"Device: {device}. Date: {today()}.",
             "",
             *lines,
