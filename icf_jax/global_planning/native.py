@@ -135,6 +135,7 @@ class _Model(ctypes.Structure):
         ("checks", ctypes.c_longlong),
         *[(n, ctypes.c_void_p) for n in ("frame", "work", "queue")],
         ("max_segments", ctypes.c_int),
+        ("scen", ctypes.c_void_p),
     ]
 
 
@@ -225,6 +226,7 @@ class SphereChecker:
         ).reshape(-1, 3)
         a["ohalf"] = np.einsum("nij,nj->ni", np.abs(a["orot"].reshape(-1, 3, 3)), local)
         a["frame"] = np.zeros((n, 12))
+        a["scen"] = np.zeros((len(self.spheres), 3))
         self._arrays = {k: np.ascontiguousarray(v) for k, v in a.items()}
         self._model = _Model(nbody=n, nobs=len(a["otype"]), margin=float(margin), nq=int(nq))
         for k, v in self._arrays.items():

@@ -42,6 +42,7 @@ typedef struct {
     double *work;         /* (2 * nq) work space for motions */
     int *queue;           /* (2 * max_segments) work space for the bisection */
     int max_segments;
+    double *scen;         /* (nsphere, 3) work space: world sphere centres of the posed bodies */
 } sc_model;
 
 static inline double norm3(const double *v) { return sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]); }
@@ -66,45 +67,48 @@ static inline void matvec3(const double *a, const double *v, double *out) {
     for (int i = 0; i < 3; i++) out[i] = a[3 * i] * v[0] + a[3 * i + 1] * v[1] + a[3 * i + 2] * v[2];
 }
 
-/* Every body's world frame at q (frame[b] = rotation, then origin). */
-static void kinematics(sc_model *m, const double *q) {
-    for (int b = 0; b < m->nbody; b++) {
-        double *f = m->frame + 12 * b;
-        double r[9], x[3];
-        const double *pos = m->pos + 3 * b, *rot = m->rot + 9 * b;
-        if (m->parent[b] < 0) {
-            for (int i = 0; i < 9; i++) r[i] = rot[i];
-            for (int i = 0; i < 3; i++) x[i] = pos[i];
-        } else {
-            const double *pf = m->frame + 12 * m->parent[b];
-            matmul3(pf, rot, r);
-            matvec3(pf, pos, x);
-            for (int i = 0; i < 3; i++) x[i] += pf[9 + i];
-        }
-        int type = m->jtype[b];
-        if (type != 0) {
-            double value = (m->jq[b] >= 0 ? q[m->jq[b]] : m->jq0[b]) - m->jq0[b];
-            const double *axis = m->jaxis + 3 * b;
-            if (type == 1) { /* hinge: rotate about the anchor */
-                double anchor[3], local[3], c = cos(value), s = sin(value), k = 1.0 - c;
-                double ux = axis[0], uy = axis[1], uz = axis[2], rj[9], r2[9];
-                matvec3(r, m->jpos + 3 * b, anchor);
-                rj[0] = c + ux * ux * k;      rj[1] = ux * uy * k - uz * s; rj[2] = ux * uz * k + uy * s;
-                rj[3] = uy * ux * k + uz * s; rj[4] = c + uy * uy * k;      rj[5] = uy * uz * k - ux * s;
-                rj[6] = uz * ux * k - uy * s; rj[7] = uz * uy * k + ux * s; rj[8] = c + uz * uz * k;
-                matmul3(r, rj, r2);
-                for (int i = 0; i < 9; i++) r[i] = r2[i];
-                matvec3(r, m->jpos + 3 * b, local);
-                for (int i = 0; i < 3; i++) x[i] = x[i] + anchor[i] - local[i];
-            } else { /* slide along the axis */
-                double d[3];
-                matvec3(r, axis, d);
-                for (int i = 0; i < 3; i++) x[i] += d[i] * value;
-            }
-        }
-        for (int i = 0; i < 9; i++) f[i] = r[i];
-        for (int i = 0; i < 3; i++) f[9 + i] = x[i];
+/* Body b's world frame at q (frame[b] = rotation, then origin); its parent's must be set. */
+static void body_frame(sc_model *m, const double *q, int b) {
+    double *f = m->frame + 12 * b;
+    double r[9], x[3];
+    const double *pos = m->pos + 3 * b, *rot = m->rot + 9 * b;
+    if (m->parent[b] < 0) {
+        for (int i = 0; i < 9; i++) r[i] = rot[i];
+        for (int i = 0; i < 3; i++) x[i] = pos[i];
+    } else {
+        const double *pf = m->frame + 12 * m->parent[b];
+        matmul3(pf, rot, r);
+        matvec3(pf, pos, x);
+        for (int i = 0; i < 3; i++) x[i] += pf[9 + i];
     }
+    int type = m->jtype[b];
+    if (type != 0) {
+        double value = (m->jq[b] >= 0 ? q[m->jq[b]] : m->jq0[b]) - m->jq0[b];
+        const double *axis = m->jaxis + 3 * b;
+        if (type == 1) { /* hinge: rotate about the anchor */
+            double anchor[3], local[3], c = cos(value), s = sin(value), k = 1.0 - c;
+            double ux = axis[0], uy = axis[1], uz = axis[2], rj[9], r2[9];
+            matvec3(r, m->jpos + 3 * b, anchor);
+            rj[0] = c + ux * ux * k;      rj[1] = ux * uy * k - uz * s; rj[2] = ux * uz * k + uy * s;
+            rj[3] = uy * ux * k + uz * s; rj[4] = c + uy * uy * k;      rj[5] = uy * uz * k - ux * s;
+            rj[6] = uz * ux * k - uy * s; rj[7] = uz * uy * k + ux * s; rj[8] = c + uz * uz * k;
+            matmul3(r, rj, r2);
+            for (int i = 0; i < 9; i++) r[i] = r2[i];
+            matvec3(r, m->jpos + 3 * b, local);
+            for (int i = 0; i < 3; i++) x[i] = x[i] + anchor[i] - local[i];
+        } else { /* slide along the axis */
+            double d[3];
+            matvec3(r, axis, d);
+            for (int i = 0; i < 3; i++) x[i] += d[i] * value;
+        }
+    }
+    for (int i = 0; i < 9; i++) f[i] = r[i];
+    for (int i = 0; i < 3; i++) f[9 + i] = x[i];
+}
+
+/* Every body's world frame at q. */
+static void kinematics(sc_model *m, const double *q) {
+    for (int b = 0; b < m->nbody; b++) body_frame(m, q, b);
 }
 
 /* Signed distance of world point c to primitive o. */
@@ -132,23 +136,30 @@ static inline void world_point(const double *f, const double *local, double *out
     for (int i = 0; i < 3; i++) out[i] += f[9 + i];
 }
 
-/* 1 if every sphere keeps more than the margin from every primitive at q. */
+/* 1 if every sphere keeps more than the margin from every primitive at q. Bodies are posed
+ * one at a time, parents first, so a collision skips the kinematics of the bodies after it; a
+ * body's sphere centres are computed once, when the first primitive passes its cull. */
 int sc_valid(sc_model *m, const double *q) {
     m->checks++;
-    kinematics(m, q);
     for (int b = 0; b < m->nbody; b++) {
+        body_frame(m, q, b);
         int first = m->sfirst[b], last = m->sfirst[b + 1];
         if (first == last) continue;
         const double *f = m->frame + 12 * b;
         double centre[3];
         world_point(f, m->bcen + 3 * b, centre);
         double reach = m->brad[b] + m->margin;
+        int posed = 0;
         for (int o = 0; o < m->nobs; o++) {
             if (box_gap2(m, o, centre) > reach * reach) continue;
             if (obstacle_distance(m, o, centre) > reach) continue;
+            if (!posed) {
+                for (int s = first; s < last; s++) world_point(f, m->spos + 3 * s, m->scen + 3 * s);
+                posed = 1;
+            }
             for (int s = first; s < last; s++) {
-                double c[3], r = m->srad[s] + m->margin;
-                world_point(f, m->spos + 3 * s, c);
+                const double *c = m->scen + 3 * s;
+                double r = m->srad[s] + m->margin;
                 if (box_gap2(m, o, c) > r * r) continue;
                 if (obstacle_distance(m, o, c) <= r) return 0;
             }
