@@ -35,14 +35,15 @@ from functools import reduce
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float, Int
 
 from ._pytree import PyTree, static
 from ._sums import total
-from .fields.circular import cp_forces, cp_forces_rigid, safe_norm
+from .fields.circular import cp_forces, safe_norm
 from .fields.goal import k_vlc, priority_weight, rotational_vlc_force, vlc_force
 from .fields.potential import apf_force
-from .robot.kinematics import forward_kinematics, jacobians
+from .robot.kinematics import Kinematics, forward_kinematics, jacobians
 from .robot.model import RobotModel
 from .robot.so3 import rotation_error
 from .world.cloud import PointCloud
@@ -298,21 +299,48 @@ def _scale_into(qd: Float[Array, " n"], dq_max: Float[Array, " n"]) -> Float[Arr
     return qd * scale
 
 
+def manipulability_gradient(
+    model: RobotModel, kin: Kinematics, jac_ee: Float[Array, "6 n"]
+) -> Float[Array, " n"]:
+    """d det(J J^T) / dq of the end-effector Jacobian J (= m^2; finite at singularities).
+
+    The chain rule over J: G = d det(J J^T) / dJ (autodiff of a 6x6 determinant, JAX's
+    tangent rule) contracted with the kinematic Hessian dJ/dq, which for hinges and slides is
+    closed-form (Haviland and Corke, "Manipulator Differential Kinematics", 2023): with w_i the
+    axis of joint i if it is a hinge (else 0) and J_j = (linear; angular) column j,
+
+        dJ_j/dq_i = (w_i x lin_j; w_i x ang_j)   if joint i is joint j or one of its ancestors,
+                    (w_j x lin_i; 0)             if joint j is an ancestor of joint i,
+
+    and zero for joints off the end effector's chain. Equal to autodiff through the kinematics
+    (tested), without a second, differentiated forward-kinematics pass in every command and
+    every agent step."""
+    chain = np.asarray(model.chain, dtype=bool)
+    on = chain[model.ee_body]  # joints that move the end effector
+    # up[i, j]: joint i is joint j or one of its ancestors (both on the end effector's chain)
+    up = chain[np.asarray(model.joint_body, dtype=np.int32)].T & on[:, None] & on[None, :]
+    hinge = np.asarray(model.joint_is_hinge, dtype=bool) & on
+    w = jnp.where(hinge[:, None], kin.joint_axis, 0.0)  # (n, 3)
+    lin, ang = jac_ee[:3].T, jac_ee[3:].T  # (n, 3) columns
+    cross_lin = jnp.cross(w[:, None, :], lin[None, :, :])  # [i, j] = w_i x lin_j
+    cross_ang = jnp.cross(w[:, None, :], ang[None, :, :])
+    d_lin = jnp.where(up[..., None], cross_lin, jnp.swapaxes(cross_lin, 0, 1))  # [i, j]
+    d_ang = jnp.where(up[..., None], cross_ang, 0.0)
+    d_lin = jnp.where(on[None, :, None], d_lin, 0.0)
+    g = jax.grad(lambda j: jnp.linalg.det(j @ j.T))(jac_ee)  # (6, n)
+    return jnp.einsum("aj,ija->i", g[:3], d_lin) + jnp.einsum("aj,ija->i", g[3:], d_ang)
+
+
 def nullspace_manipulability(
     model: RobotModel,
-    q: Float[Array, " n"],
+    kin: Kinematics,
     jac_ee: Float[Array, "6 n"],
     pinv: Float[Array, "n 6"],
 ) -> Float[Array, " n"]:
     """Unit-gain nullspace acceleration toward higher manipulability: the gradient of
     det(J J^T) = m^2 (finite at singularities, unlike that of m) projected on the nullspace of
     the end-effector Jacobian, so the end-effector motion is unchanged to first order."""
-
-    def manip_sq(q):
-        jac = jacobians(model, forward_kinematics(model, q)).ee
-        return jnp.linalg.det(jac @ jac.T)
-
-    grad = jax.grad(manip_sq)(q)
+    grad = manipulability_gradient(model, kin, jac_ee)
     return grad - pinv @ (jac_ee @ grad)  # (I - J^# J) grad, with J^# = damped_pinv
 
 
@@ -425,10 +453,6 @@ def control_command(
         closest_cloud = local.replace(
             points=local.points[0], velocities=local.velocities[0], valid=local.valid[0]
         )
-    elif p.method != "cf" and cloud.rigid:  # per-obstacle field vectors, rigid obstacles
-        forces = cp_forces_rigid(
-            cloud, points, velocities, p.field, p.k_cf, p.d_range, p.alpha, p.beta, p.v_min
-        )
     else:
         field = None if p.method == "cf" else p.field[:, cloud.obstacle_id]
         forces = cp_forces(
@@ -471,7 +495,7 @@ def control_command(
     qdd_jla = joint_limit_acceleration(q, model.q_lower, model.q_upper, p.k_jla, p.jla_margin)
     qdd_jla = qdd_jla + jax.lax.cond(
         p.k_ns > 0,
-        lambda: p.k_ns * nullspace_manipulability(model, q, jac.ee, pinv),
+        lambda: (p.k_ns * nullspace_manipulability(model, kin, jac.ee, pinv)).astype(q.dtype),
         lambda: jnp.zeros_like(q),
     )
     qdd_jla = qdd_jla + jax.lax.cond(

@@ -65,7 +65,6 @@ def scene_cloud(n: int) -> PointCloud:
         velocities=cloud.velocities[keep] + jnp.array([0.0, -0.2, 0.0]),  # moving obstacles
         obstacle_id=cloud.obstacle_id[keep],
         valid=jnp.ones(n, bool),
-        rigid=True,
     )
 
 
@@ -92,7 +91,6 @@ def shelf_cloud(n: int, seed: int = 0) -> PointCloud:
         velocities=jnp.zeros((n, 3), jnp.float32),
         obstacle_id=full.obstacle_id[keep],
         valid=jnp.ones(n, bool),
-        rigid=True,
         still=True,
     )
 

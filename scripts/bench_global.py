@@ -164,10 +164,10 @@ def main() -> None:
                 with checker(kind):
                     res = [plan(request(sc, planner, args.budget)) for sc in problems]
                 solved = [r for r in res if r.solved]
-                times = np.array([r.planning_time for r in solved]) * 1e3
+                ms = np.array([r.planning_time for r in solved]) * 1e3
                 med, p90 = (
-                    (f"{np.median(times):.1f}", f"{np.percentile(times, 90):.1f}")
-                    if len(times)
+                    (f"{np.median(ms):.1f}", f"{np.percentile(ms, 90):.1f}")
+                    if len(ms)
                     else ("-", "-")
                 )
                 lines.append(

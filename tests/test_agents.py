@@ -53,8 +53,10 @@ def test_batch_equals_single_rollouts_and_does_not_recompile():
         p_i = jax.tree.map(lambda x, i=i: x[i], params)
         s_i = jax.tree.map(lambda x, i=i: x[i], states)
         _, one = single(p_i, s_i, world, STEPS)
-        assert_close(batch.q[i], one.q, 1e-5)
-        assert_close(batch.clearance[i], one.clearance, 1e-5)
+        # float32 under the reassociating XLA flags: the batched and the single program sum in
+        # different orders (1.0e-5 rad seen on an AMD EPYC host after these steps)
+        assert_close(batch.q[i], one.q, 5e-5)
+        assert_close(batch.clearance[i], one.clearance, 5e-5)
     # new agents (other field vectors and gains) and a moved scene: no retrace
     params2, states2 = _agents(world, sc.q_start, 4, seed=1)
     moved = snapshot_world(build_world(sc), jnp.float32(2.0))

@@ -113,7 +113,7 @@ def test_nullspace_term_keeps_end_effector_and_raises_manipulability(static1):
         q = jnp.asarray(rng.uniform(model.q_lower * 0.8, model.q_upper * 0.8))
         jac = jacobians(model, forward_kinematics(model, q)).ee
         pinv = damped_pinv(jac, jnp.float64(0.1), jnp.float64(0.01))
-        qdd = nullspace_manipulability(model, q, jac, pinv)
+        qdd = nullspace_manipulability(model, forward_kinematics(model, q), jac, pinv)
         assert float(jnp.linalg.norm(jac @ qdd)) < 1e-6 * max(1.0, float(jnp.linalg.norm(qdd)))
 
         def m2(q):
@@ -387,3 +387,48 @@ def test_paper_fallback_rule_ends_only_on_a_trajectory_to_the_goal(static1):
     ev.min_clearance[:] = -0.01  # every prediction collides: on, in both
     assert switch_fallback(False, ev, 0.4, ours) is True
     assert switch_fallback(False, ev, 0.4, paper) is True
+
+
+TREE_ARM = """<mujoco><worldbody>
+<body name="b1"><joint type="hinge" axis="0 0 1"/><geom type="sphere" size="0.05"/>
+ <body name="side" pos="0 0.2 0"><joint type="hinge" axis="1 0 0"/><geom type="sphere" size="0.03"/>
+ </body>
+ <body name="b2" pos="0.1 0 0.2"><joint type="slide" axis="1 1 0"/><geom type="sphere" size="0.05"/>
+  <body name="b3" pos="0 0.2 0" euler="0.3 0 0">
+   <joint type="hinge" axis="0 1 0" pos="0.05 0 0" ref="0.4"/><geom type="sphere" size="0.05"/>
+   <body name="b4" pos="0.3 0 0"><joint type="hinge" axis="1 0.2 0"/>
+    <geom type="sphere" size="0.04"/><site name="ee" pos="0 0.05 0.1"/>
+   </body>
+  </body>
+ </body>
+</body></worldbody></mujoco>"""
+
+
+@pytest.mark.parametrize("robot", ["panda", "ur5e", "tree"])
+def test_manipulability_gradient_matches_autodiff(robot):
+    """The closed-form kinematic Hessian gives d det(J J^T)/dq as autodiff through the
+    kinematics does: hinges, a slide, a joint off the end effector's chain."""
+    import mujoco
+
+    from icf_jax.control import manipulability_gradient
+
+    if robot == "tree":
+        mj = mujoco.MjModel.from_xml_string(TREE_ARM)
+        model = ij.RobotModel.from_mjmodel(mj, velocity_limits=[1.0] * 5, dtype=jnp.float64)
+    else:
+        model = ij.robot_source(robot).model(dtype=jnp.float64)
+
+    def m2(q):
+        j = jacobians(model, forward_kinematics(model, q)).ee
+        return jnp.linalg.det(j @ j.T)
+
+    rng = np.random.default_rng(0)
+    lo = np.maximum(np.asarray(model.q_lower), -2.5)
+    hi = np.minimum(np.asarray(model.q_upper), 2.5)
+    for _ in range(5):
+        q = jnp.asarray(rng.uniform(lo, hi))
+        kin = forward_kinematics(model, q)
+        got = manipulability_gradient(model, kin, jacobians(model, kin).ee)
+        want = jax.grad(m2)(q)
+        scale = max(float(jnp.max(jnp.abs(want))), 1e-6)
+        np.testing.assert_allclose(np.asarray(got), np.asarray(want), atol=1e-10 * scale)

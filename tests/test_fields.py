@@ -308,26 +308,6 @@ def test_degenerate_inputs_give_finite_forces_and_gradients():
         assert all(np.all(np.isfinite(np.asarray(g))) for g in grads), name
 
 
-def test_rigid_path_equals_general_path():
-    """For obstacles that each move rigidly, the factored kernel equals the per-point one."""
-    from icf_jax.fields.circular import cp_forces_rigid
-
-    rng = np.random.default_rng(11)
-    cloud = random_cloud(rng, n=120, moving=False)
-    v_obs = rng.normal(scale=0.3, size=(3, 3))
-    cloud = cloud.replace(velocities=jnp.asarray(v_obs)[cloud.obstacle_id], rigid=True)
-    xs = jnp.asarray(rng.uniform(-0.1, 0.1, size=(5, 3)))
-    xds = jnp.asarray(rng.normal(scale=0.2, size=(5, 3)))
-    field = jnp.asarray(rng.normal(size=(5, 3, 3)))
-    rigid = cp_forces_rigid(cloud, xs, xds, field, K_CF, D_RANGE, ALPHA, BETA, V_REF)
-    general = cp_forces(
-        cloud, xs, xds, field[:, cloud.obstacle_id], K_CF, D_RANGE, ALPHA, BETA, V_REF
-    )
-    for name in ("cf", "repulsive", "fallback", "active", "closest_distance", "closest_index"):
-        assert_close(getattr(rigid, name), getattr(general, name), 1e-9)
-    assert float(jnp.min(rigid.active)) > 0
-
-
 def _two_ball_cloud():
     from icf_jax.world.cloud import cloud_at, cloud_template
     from icf_jax.world.obstacles import Motion, Obstacle

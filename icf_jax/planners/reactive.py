@@ -173,9 +173,7 @@ class Controller:
                 f"cloud obstacle_id: expected integers, got dtype {cloud.obstacle_id.dtype}"
             )
         if cap == 0:  # nothing sensed: one masked-out point keeps the shapes non-empty
-            clean = empty_cloud(1, dtype=self.model.dtype).replace(
-                rigid=cloud.rigid, still=cloud.still
-            )
+            clean = empty_cloud(1, dtype=self.model.dtype).replace(still=cloud.still)
         else:
             flags = np.asarray(_cloud_flags(cloud))
             if flags[:3].any():

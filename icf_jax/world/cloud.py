@@ -33,8 +33,6 @@ from .shapes import SHAPES
 class PointCloud(PyTree):
     """Obstacle points in the world frame (m), outward unit normals, velocities (m/s).
 
-    ``rigid`` (static) promises that all points of one obstacle share one velocity (true for
-    clouds of translating primitives); the forces then use a faster, algebraically equal path.
     ``still`` (static) promises that every velocity is zero (a static scene, a sensor cloud
     without velocities): the relative velocity is then one vector per control point, and the
     forces factor the same way.
@@ -45,7 +43,6 @@ class PointCloud(PyTree):
     velocities: Float[Array, "n 3"]
     obstacle_id: Int[Array, " n"]
     valid: Bool[Array, " n"]
-    rigid: bool = static(default=False)
     still: bool = static(default=False)
 
     @property
@@ -122,7 +119,6 @@ def cloud_at(template: CloudTemplate, obs: ObstacleSet, t: Float[ArrayLike, ""])
         velocities=velocities[template.obstacle_id],
         obstacle_id=template.obstacle_id,
         valid=template.valid & obs.valid[template.obstacle_id],
-        rigid=True,
     )
 
 
@@ -208,7 +204,6 @@ def cloud_from_points(
         velocities=padded(vel),
         obstacle_id=jnp.asarray(np.concatenate([labels, np.zeros(pad, dtype=int)]), jnp.int32),
         valid=jnp.arange(capacity) < len(pts),
-        rigid=velocities is None,
         still=velocities is None,
     )
 
@@ -222,7 +217,6 @@ def empty_cloud(capacity: int, *, moving: bool = False, dtype=jnp.float32) -> Po
         velocities=z,
         obstacle_id=jnp.zeros(capacity, jnp.int32),
         valid=jnp.zeros(capacity, bool),
-        rigid=not moving,
         still=not moving,
     )
 

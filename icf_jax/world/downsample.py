@@ -49,7 +49,6 @@ def voxel_downsample(cloud: PointCloud, voxel: float, capacity: int | None = Non
             ids,
             capacity,
             dtype,
-            cloud.rigid,
             cloud.still,
         )
     cell = np.floor((pts - pts.min(axis=0)) / voxel).astype(np.int64)
@@ -73,10 +72,10 @@ def voxel_downsample(cloud: PointCloud, voxel: float, capacity: int | None = Non
 
     n = mean(nrm)
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
-    return _padded(mean(pts), n, mean(vel), ids[first], capacity, dtype, cloud.rigid, cloud.still)
+    return _padded(mean(pts), n, mean(vel), ids[first], capacity, dtype, cloud.still)
 
 
-def _padded(pts, nrm, vel, ids, capacity: int, dtype, rigid: bool, still: bool) -> PointCloud:
+def _padded(pts, nrm, vel, ids, capacity: int, dtype, still: bool) -> PointCloud:
     pad = capacity - len(pts)
     far = np.full((pad, 3), 1e3)
     up = np.tile([0.0, 0.0, 1.0], (pad, 1))
@@ -86,6 +85,5 @@ def _padded(pts, nrm, vel, ids, capacity: int, dtype, rigid: bool, still: bool) 
         velocities=jnp.asarray(np.concatenate([vel, np.zeros((pad, 3))]), dtype),
         obstacle_id=jnp.asarray(np.concatenate([ids[: len(pts)], np.zeros(pad, int)]), jnp.int32),
         valid=jnp.arange(capacity) < len(pts),
-        rigid=rigid,
         still=still,
     )

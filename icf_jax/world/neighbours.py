@@ -122,7 +122,6 @@ class CloudIndex(PyTree):
     count: Int[Array, " num_cells"]
     features: Float[Array, "n f"]
     spec: GridSpec = static()
-    rigid: bool = static(default=False)
     still: bool = static(default=False)
 
 
@@ -163,7 +162,6 @@ def build_index(cloud: PointCloud, spec: GridSpec) -> CloudIndex:
         count=count,
         features=features,
         spec=spec,
-        rigid=cloud.rigid,
         still=cloud.still,
     )
 
@@ -310,7 +308,6 @@ def gather_cloud(index: CloudIndex, nb: Neighbours) -> PointCloud:
         velocities=velocities,
         obstacle_id=f[..., 6].astype(jnp.int32),
         valid=nb.valid & (f[..., 7] > 0.5),
-        rigid=index.rigid,
         still=index.still,
     )
 

@@ -170,8 +170,10 @@ def signed_distance(
 ) -> Float[Array, ""]:
     """Exact signed distance [m] from ``point`` to one primitive (negative inside): the shape's
     entry of ``shapes.SHAPES`` on the point in the primitive's frame."""
-    size = jnp.asarray(size)
-    local = jnp.asarray(rot).T @ (jnp.asarray(point) - jnp.asarray(pos))
+    size, rot = jnp.asarray(size), jnp.asarray(rot)
+    d = jnp.asarray(point) - jnp.asarray(pos)
+    # rot^T d as multiply-adds (a 3x3 product per pair would be a dot kernel of its own)
+    local = rot[0] * d[0] + rot[1] * d[1] + rot[2] * d[2]
     cases = [SHAPES[name].distance(jnp, local, size) for name in SHAPE_NAMES]
     return jnp.select([shape == i for i in range(len(SHAPE_NAMES))], cases, cases[-1])
 
@@ -182,6 +184,12 @@ def scene_signed_distance(
 ) -> Float[Array, "m n"]:
     """Signed distance of every point to every obstacle (``+inf`` for padding rows)."""
 
-    per_obstacle = jax.vmap(signed_distance, in_axes=(0, 0, 0, 0, None))
-    d = jax.vmap(lambda p: per_obstacle(obs.shape, obs.size, positions, obs.rot, p))(points)
-    return jnp.where(obs.valid[None, :], d, jnp.inf)
+    # every (point, obstacle) pair as (m, n) component arrays, multiply-adds only (fused)
+    d = [points[:, None, k] - positions[None, :, k] for k in range(3)]
+    rot = obs.rot[None]
+    local = jnp.stack([sum(rot[..., k, i] * d[k] for k in range(3)) for i in range(3)], -1)
+    size = obs.size[None]
+    cases = [SHAPES[name].distance(jnp, local, size) for name in SHAPE_NAMES]
+    shape = obs.shape[None, :]
+    dist = jnp.select([shape == i for i in range(len(SHAPE_NAMES))], cases, cases[-1])
+    return jnp.where(obs.valid[None, :], dist, jnp.inf)

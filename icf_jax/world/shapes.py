@@ -26,24 +26,32 @@ from typing import Any
 import numpy as np
 
 
-def _norm(xp, v):
-    """|v| over the last axis, with a gradient that is finite (zero) at v = 0."""
-    sq = (v * v).sum(-1)
+def _length(xp, *c):
+    """|(c_0, c_1, ...)| of components, with a gradient that is finite (zero) at 0. Written
+    component by component (no reduction over a 3-long axis): under JAX such short reductions
+    and the primitive's frame change as a matrix product become small kernels of their own
+    instead of fusing with the rest (measured 16 -> 2 us per agent state for the 59 spheres'
+    distances, docs/benchmarks.md)."""
+    sq = c[0] * c[0]
+    for x in c[1:]:
+        sq = sq + x * x
     return xp.where(sq > 0, xp.sqrt(xp.where(sq > 0, sq, 1.0)), 0.0)
 
 
 def _sphere_distance(xp, p, s):
-    return _norm(xp, p) - s[..., 0]
+    return _length(xp, p[..., 0], p[..., 1], p[..., 2]) - s[..., 0]
 
 
 def _box_distance(xp, p, s):
-    q = xp.abs(p) - s[..., :3]
-    return _norm(xp, xp.maximum(q, 0.0)) + xp.minimum(q.max(-1), 0.0)
+    a, b, c = (xp.abs(p[..., i]) - s[..., i] for i in range(3))
+    outside = _length(xp, xp.maximum(a, 0.0), xp.maximum(b, 0.0), xp.maximum(c, 0.0))
+    return outside + xp.minimum(xp.maximum(a, xp.maximum(b, c)), 0.0)
 
 
 def _cylinder_distance(xp, p, s):  # about z: radial and axial excess
-    c = xp.stack([_norm(xp, p[..., :2]) - s[..., 0], xp.abs(p[..., 2]) - s[..., 1]], -1)
-    return _norm(xp, xp.maximum(c, 0.0)) + xp.minimum(c.max(-1), 0.0)
+    a = _length(xp, p[..., 0], p[..., 1]) - s[..., 0]
+    b = xp.abs(p[..., 2]) - s[..., 1]
+    return _length(xp, xp.maximum(a, 0.0), xp.maximum(b, 0.0)) + xp.minimum(xp.maximum(a, b), 0.0)
 
 
 def _grid(half: float, spacing: float) -> np.ndarray:
