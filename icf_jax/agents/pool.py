@@ -114,6 +114,12 @@ class Agent:
     plan: int | None = None  # the global plan whose reference it follows (plan followers)
     prediction: Prediction | None = None  # its continued prediction so far (PoolConfig.continued)
 
+    def __post_init__(self):
+        # parameters live on the host: the pool stacks and compares them every cycle, and a
+        # child made from a host parent converts only what changed (a device array per leaf
+        # cost ~0.5 ms an agent in the admissions' duplicate check)
+        self.params = jax.tree.map(np.asarray, self.params)
+
 
 @dataclasses.dataclass
 class Prediction:
@@ -229,13 +235,16 @@ class AgentPool:
     def _is_duplicate(self, params: ControlParams, leaving: int | None = None) -> bool:
         """Same gains and field vectors within ``duplicate`` (max abs difference) as an agent
         that stays (the agent of slot ``leaving``, which the newcomer replaces, does not)."""
-        field, gains = _host_params(params)
+        field = np.asarray(params.field)
+        gains: list[np.ndarray] | None = None  # converted only for a near field: ~0.5 ms
         for i, a in enumerate(self.slots):
             if i == leaving or a is None:
                 continue
             other_field, other = self._slot_params(i)
             if np.max(np.abs(other_field - field)) >= self.config.duplicate:
                 continue
+            if gains is None:
+                gains = _host_params(params)[1]
             if all(np.array_equal(x, y) for x, y in zip(gains, other, strict=True)):
                 return True
         return False

@@ -43,6 +43,7 @@ def step_with_command(
     params: ControlParams, state: RobotState, world: World
 ) -> tuple[RobotState, Command]:
     """One control period: sense the cloud at t, command, integrate; also the command."""
+    params = jax.tree.map(jnp.asarray, params)  # host (NumPy) parameters, e.g. a pool agent's
     params = at_reference(params, state.t)
     cloud = scene_cloud(world, state.t)
     cmd = control_command(

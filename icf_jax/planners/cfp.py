@@ -150,7 +150,7 @@ class EncounterSpawner:
 
 
 def with_field(params: ControlParams, field: np.ndarray) -> ControlParams:
-    return params.replace(field=jnp.asarray(field, params.field.dtype))
+    return params.replace(field=np.asarray(field, params.field.dtype))
 
 
 class CFPPlanner:
