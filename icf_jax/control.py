@@ -325,8 +325,7 @@ def manipulability_gradient(
     cross_lin = jnp.cross(w[:, None, :], lin[None, :, :])  # [i, j] = w_i x lin_j
     cross_ang = jnp.cross(w[:, None, :], ang[None, :, :])
     d_lin = jnp.where(up[..., None], cross_lin, jnp.swapaxes(cross_lin, 0, 1))  # [i, j]
-    d_ang = jnp.where(up[..., None], cross_ang, 0.0)
-    d_lin = jnp.where(on[None, :, None], d_lin, 0.0)
+    d_ang = jnp.where(up[..., None], cross_ang, 0.0)  # off-chain entries: w and J are 0
     g = jax.grad(lambda j: jnp.linalg.det(j @ j.T))(jac_ee)  # (6, n)
     return jnp.einsum("aj,ija->i", g[:3], d_lin) + jnp.einsum("aj,ija->i", g[3:], d_ang)
 

@@ -235,16 +235,13 @@ class AgentPool:
     def _is_duplicate(self, params: ControlParams, leaving: int | None = None) -> bool:
         """Same gains and field vectors within ``duplicate`` (max abs difference) as an agent
         that stays (the agent of slot ``leaving``, which the newcomer replaces, does not)."""
-        field = np.asarray(params.field)
-        gains: list[np.ndarray] | None = None  # converted only for a near field: ~0.5 ms
+        field, gains = _host_params(params)  # agents' parameters are NumPy already (Agent)
         for i, a in enumerate(self.slots):
             if i == leaving or a is None:
                 continue
             other_field, other = self._slot_params(i)
             if np.max(np.abs(other_field - field)) >= self.config.duplicate:
                 continue
-            if gains is None:
-                gains = _host_params(params)[1]
             if all(np.array_equal(x, y) for x, y in zip(gains, other, strict=True)):
                 return True
         return False

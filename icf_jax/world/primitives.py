@@ -160,6 +160,18 @@ def obstacle_states(
     )
 
 
+def _distance(shape: Array, size: Array, pos: Array, rot: Array, point: Array) -> Array:
+    """Signed distance of ``point`` to a primitive, broadcast over leading axes: the shape's
+    entry of ``shapes.SHAPES`` on rot^T (point - pos), written as multiply-adds (a 3x3 product
+    per pair would be a dot kernel of its own, unfused)."""
+    d = point - pos
+    local = jnp.stack(
+        [sum(rot[..., k, i] * d[..., k] for k in range(3)) for i in range(3)], axis=-1
+    )
+    cases = [SHAPES[name].distance(jnp, local, size) for name in SHAPE_NAMES]
+    return jnp.select([shape == i for i in range(len(SHAPE_NAMES))], cases, cases[-1])
+
+
 @jax.jit
 def signed_distance(
     shape: Int[ArrayLike, ""],
@@ -168,14 +180,8 @@ def signed_distance(
     rot: Float[ArrayLike, "3 3"],
     point: Float[ArrayLike, " 3"],
 ) -> Float[Array, ""]:
-    """Exact signed distance [m] from ``point`` to one primitive (negative inside): the shape's
-    entry of ``shapes.SHAPES`` on the point in the primitive's frame."""
-    size, rot = jnp.asarray(size), jnp.asarray(rot)
-    d = jnp.asarray(point) - jnp.asarray(pos)
-    # rot^T d as multiply-adds (a 3x3 product per pair would be a dot kernel of its own)
-    local = rot[0] * d[0] + rot[1] * d[1] + rot[2] * d[2]
-    cases = [SHAPES[name].distance(jnp, local, size) for name in SHAPE_NAMES]
-    return jnp.select([shape == i for i in range(len(SHAPE_NAMES))], cases, cases[-1])
+    """Exact signed distance [m] from ``point`` to one primitive (negative inside)."""
+    return _distance(*(jnp.asarray(x) for x in (shape, size, pos, rot, point)))
 
 
 @jax.jit
@@ -183,13 +189,5 @@ def scene_signed_distance(
     obs: ObstacleSet, positions: Float[Array, "n 3"], points: Float[Array, "m 3"]
 ) -> Float[Array, "m n"]:
     """Signed distance of every point to every obstacle (``+inf`` for padding rows)."""
-
-    # every (point, obstacle) pair as (m, n) component arrays, multiply-adds only (fused)
-    d = [points[:, None, k] - positions[None, :, k] for k in range(3)]
-    rot = obs.rot[None]
-    local = jnp.stack([sum(rot[..., k, i] * d[k] for k in range(3)) for i in range(3)], -1)
-    size = obs.size[None]
-    cases = [SHAPES[name].distance(jnp, local, size) for name in SHAPE_NAMES]
-    shape = obs.shape[None, :]
-    dist = jnp.select([shape == i for i in range(len(SHAPE_NAMES))], cases, cases[-1])
+    dist = _distance(obs.shape, obs.size, positions, obs.rot, points[:, None])  # (m, n)
     return jnp.where(obs.valid[None, :], dist, jnp.inf)

@@ -30,8 +30,8 @@ def _length(xp, *c):
     """|(c_0, c_1, ...)| of components, with a gradient that is finite (zero) at 0. Written
     component by component (no reduction over a 3-long axis): under JAX such short reductions
     and the primitive's frame change as a matrix product become small kernels of their own
-    instead of fusing with the rest (measured 16 -> 2 us per agent state for the 59 spheres'
-    distances, docs/benchmarks.md)."""
+    instead of fusing with the rest (measured 16 -> 5 us per agent state for the 59 spheres'
+    distances, kinematics included, docs/benchmarks.md)."""
     sq = c[0] * c[0]
     for x in c[1:]:
         sq = sq + x * x
