@@ -453,7 +453,9 @@ def control_command(
             points=local.points[0], velocities=local.velocities[0], valid=local.valid[0]
         )
     else:
-        field = None if p.method == "cf" else p.field[:, cloud.obstacle_id]
+        # one field vector per block of a posed template (the rigid path), else per point
+        ids = cloud.obstacle_id[:: cloud.block] if cloud.block > 1 else cloud.obstacle_id
+        field = None if p.method == "cf" else p.field[:, ids]
         forces = cp_forces(
             cloud, points, velocities, field, p.k_cf, p.d_range, p.alpha, p.beta, p.v_min, goal_dir
         )

@@ -32,7 +32,7 @@ from icf_jax.agents.rollout import initial_state
 from icf_jax.bench.report import device_description, today, update_section
 from icf_jax.control import make_params
 from icf_jax.runtime import set_xla_flags
-from icf_jax.world.cloud import CloudTemplate, cloud_template
+from icf_jax.world.cloud import BLOCK, cloud_template, pack_template, sample_surface
 from icf_jax.world.downsample import default_voxel, voxel_downsample
 from icf_jax.world.obstacles import Motion, Obstacle
 from icf_jax.world.scene import World, with_fixed_cloud
@@ -45,18 +45,20 @@ OBSTACLES = [
 
 
 def world_with_points(n: int) -> World:
-    """A world whose cloud has exactly n valid points."""
+    """A world whose cloud has exactly n valid points (a random subset of a dense sampling,
+    packed into the blocks of a template: up to BLOCK - 1 padding slots per obstacle)."""
     for spacing in np.geomspace(0.1, 0.002, 80):
-        tpl = cloud_template(OBSTACLES, spacing, capacity=200_000)
-        if int(tpl.valid.sum()) >= n:
+        samples = [sample_surface(ob, spacing) for ob in OBSTACLES]
+        if sum(len(p) for p, _ in samples) >= n:
             break
-    keep = np.random.default_rng(0).permutation(int(tpl.valid.sum()))[:n]
-    template = CloudTemplate(
-        local_points=tpl.local_points[keep],
-        local_normals=tpl.local_normals[keep],
-        obstacle_id=tpl.obstacle_id[keep],
-        valid=jnp.ones(n, bool),
-    )
+    ids = np.concatenate([np.full(len(p), i) for i, (p, _) in enumerate(samples)])
+    keep = np.sort(np.random.default_rng(0).permutation(len(ids))[:n])
+    rot = [ob.rot for ob in OBSTACLES]
+    pts = np.concatenate([p @ r.T for (p, _), r in zip(samples, rot, strict=True)])[keep]
+    nrm = np.concatenate([q @ r.T for (_, q), r in zip(samples, rot, strict=True)])[keep]
+    groups = [ids[keep] == i for i in range(len(OBSTACLES))]
+    capacity = BLOCK * sum(-(-int(g.sum()) // BLOCK) for g in groups)
+    template = pack_template([pts[g] for g in groups], [nrm[g] for g in groups], capacity)
     model = ij.panda()
     return World(
         model=model,

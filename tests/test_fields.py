@@ -408,3 +408,46 @@ def test_still_path_matches_numpy(seed):
     a, g = cp_forces(still, *args), cp_forces(cloud, *args)
     for name in ("cf", "repulsive", "fallback", "active", "closest_distance", "closest_index"):
         assert_close(getattr(a, name), getattr(g, name), 1e-9)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_rigid_path_matches_numpy(seed):
+    """A posed template (blocks of one obstacle each, one velocity per block): the rigid kernel
+    with one field vector per block against the NumPy transcription with those vectors on every
+    point, and its closest point against a brute-force search."""
+    from icf_jax.world.cloud import BLOCK, cloud_at, cloud_template
+    from icf_jax.world.obstacles import Motion, Obstacle
+    from icf_jax.world.primitives import stack_obstacles
+
+    rng = np.random.default_rng(200 + seed)
+    obs = [
+        Obstacle("box", (0.06, 0.1, 0.05), (0.1, 0.0, 0.05), (0.9, 0.1, 0.3, 0.3),
+                 motion=Motion.constant(tuple(rng.normal(scale=0.3, size=3)))),
+        Obstacle("sphere", (0.07,), (-0.1, 0.1, 0.0),
+                 motion=Motion.constant(tuple(rng.normal(scale=0.3, size=3)))),
+        Obstacle("cylinder", (0.04, 0.08), (0.0, -0.15, -0.05)),
+    ]  # fmt: skip
+    tpl = cloud_template(obs, 0.03, 1024, dtype=jnp.float64)
+    cloud = cloud_at(tpl, stack_obstacles(obs, capacity=4, dtype=jnp.float64), 0.3)
+    assert cloud.block == BLOCK > 1
+    ids = np.asarray(cloud.obstacle_id)
+    assert np.all(ids.reshape(-1, BLOCK) == ids[::BLOCK, None])  # one obstacle per block
+    xs = rng.uniform(-0.1, 0.1, size=(4, 3))
+    xds = rng.normal(scale=0.2, size=(4, 3))
+    xds[1] = np.asarray(cloud.velocities)[0] + 0.01  # relative speed below v_ref: the fade
+    per_obstacle = rng.normal(size=(4, 4, 3))
+    got = cp_forces(
+        cloud, jnp.asarray(xs), jnp.asarray(xds), jnp.asarray(per_obstacle[:, ids[::BLOCK]]),
+        K_CF, D_RANGE, ALPHA, BETA, V_REF,
+    )  # fmt: skip
+    for k in range(4):
+        assert len(np_active(cloud, xs[k])) > 3
+        b = per_obstacle[k, ids]
+        assert_close(got.cf[k], np_cf(cloud, xs[k], xds[k], b), 1e-9)
+        assert_close(got.repulsive[k], np_repulsive(cloud, xs[k], xds[k]), 1e-9)
+        assert_close(got.fallback[k], np_fallback(cloud, xs[k]), 1e-9)
+        assert int(got.active[k]) == len(np_active(cloud, xs[k]))
+    valid = np.asarray(cloud.valid)
+    dist = np.where(valid, np.linalg.norm(np.asarray(cloud.points) - xs[0], axis=1), np.inf)
+    assert_close(got.closest_distance, dist.min(), 1e-12)
+    assert int(got.closest_index) == int(np.argmin(dist))

@@ -79,8 +79,9 @@ def test_cloud_capacity_padding_and_motion_without_recompile():
         Obstacle("sphere", (0.1,), (0.5, 0.0, 0.4), motion=Motion.constant((0.0, -0.3, 0.0))),
         Obstacle(
             "box",
-            (0.05, 0.05, 0.05),
+            (0.05, 0.08, 0.03),
             (0.3, 0.3, 0.3),
+            (0.9, 0.1, 0.3, 0.3),  # rotated: the template folds the orientation in
             motion=Motion.sinusoid((0.0, 0.0, 0.2), 0.5, 0.3),
         ),
         Obstacle(
@@ -112,6 +113,10 @@ def test_cloud_capacity_padding_and_motion_without_recompile():
             vel = np.asarray(cloud.velocities)[valid][ids == i]
             moved = Obstacle(ob.shape, ob.size, tuple(centre), ob.quat)
             assert_close([numpy_sdf(moved, p) for p in pts], np.zeros(len(pts)), 2e-6)
+            # normals: outward, along the SDF's gradient away from edges (finite differences)
+            nrm = np.asarray(cloud.normals)[valid][ids == i]
+            out = [numpy_sdf(moved, p + 1e-3 * n) for p, n in zip(pts, nrm, strict=True)]
+            assert np.all(np.asarray(out) > 0.5e-3)
             # point velocity = finite difference of the host-side trajectory
             fd = (ob.position_at(t + 1e-4) - ob.position_at(t - 1e-4)) / 2e-4
             assert_close(vel, np.tile(fd, (len(vel), 1)), 1e-3)

@@ -146,8 +146,18 @@ def cp_forces(
 
     The cloud is either shared by all control points (arrays (n, ...)) or one per control point
     (arrays (k, m, ...), e.g. the range-culled candidates of ``world.neighbours.gather_cloud``);
-    ``closest_index`` indexes the cloud, or row 0 of a per-point cloud.
+    ``closest_index`` indexes the cloud, or row 0 of a per-point cloud. For a blocked cloud
+    (``cloud.block``: a posed template) ``field`` may instead hold one vector per block,
+    (k, n // block, 3), e.g. ``B[:, cloud.obstacle_id[::block]]``: the rigid path
+    (:func:`_cp_forces_rigid`).
     """
+    if (
+        cloud.block > 1
+        and field is not None
+        and current is None
+        and field.shape[-2] == cloud.capacity // cloud.block
+    ):
+        return _cp_forces_rigid(cloud, x, xd, field, k_cf, d_range, alpha, beta, v_ref)
     if cloud.still:
         return _cp_forces_still(
             cloud, x, xd, field, k_cf, d_range, alpha, beta, v_ref, goal_dir, current
@@ -174,15 +184,75 @@ def cp_forces(
     total = jnp.stack(sums_last((*cf, *rep, *fb, maskf)), axis=-1)
     count = total[..., 9]
     mean = total[..., :9] / jnp.maximum(count, 1.0)[..., None]
-    valid0 = cloud.valid if cloud.valid.ndim == 1 else cloud.valid[0]  # per-CP clouds: row 0
-    masked = jnp.where(valid0, dist[0], jnp.inf)
+    closest, index = _closest(cloud, x[0])
     return CPForces(
         cf=mean[..., 0:3],
         repulsive=mean[..., 3:6],
         fallback=mean[..., 6:9],
         active=count,
-        closest_distance=jnp.min(masked),
-        closest_index=jnp.argmin(masked),
+        closest_distance=closest,
+        closest_index=index,
+    )
+
+
+def _cp_forces_rigid(
+    cloud: PointCloud,
+    x: Float[Array, "k 3"],
+    xd: Float[Array, "k 3"],
+    field: Float[Array, "k nb 3"],
+    k_cf: Array,
+    d_range: Array,
+    alpha: Array,
+    beta: Array,
+    v_ref: Array,
+) -> CPForces:
+    """:func:`cp_forces` for a blocked cloud with one field vector per block: every point of a
+    block shares its obstacle's velocity and field vector b, so dd_hat, the fade and b leave the
+    sums over the block's points,
+
+        sum_i w_i perp(n_i x b, dd_hat) = perp((sum_i w_i n_i) x b, dd_hat),
+        sum_i a_i perp(-d_hat_i, dd_hat) = perp(-sum_i a_i d_hat_i, dd_hat),
+
+    and per (control point, point) only distances, masks, weights and 7 sums remain (no field
+    vector or relative velocity per pair); the rest is evaluated per (control point, block).
+    Equal to the general path up to rounding (tested)."""
+    m = cloud.block
+    nb = cloud.capacity // m
+
+    def blocks(a: Array) -> Vec:  # (n, 3) -> components (nb, m)
+        c = _rows(a)
+        return c[0].reshape(nb, m), c[1].reshape(nb, m), c[2].reshape(nb, m)
+
+    p, n = blocks(cloud.points), blocks(cloud.normals)
+    x0, x1, x2 = _rows(x)
+    d = _sub(p, (x0[:, None, None], x1[:, None, None], x2[:, None, None]))  # (k, nb, m)
+    sq = _dot(d, d)
+    inv = jnp.where(sq > EPS * EPS, jax.lax.rsqrt(jnp.maximum(sq, EPS * EPS)), 0.0)
+    dist = sq * inv
+    mask = cloud.valid.reshape(nb, m) & (_dot(n, d) < 0.0) & (dist <= d_range)
+    maskf = mask.astype(x.dtype)
+    w_cf = maskf * k_cf * jnp.minimum(inv, 1.0 / MIN_DISTANCE)
+    w_d = maskf * logistic(dist, alpha, beta) * inv  # a_i / |d_i|: sum w_d d = sum a d_hat
+    sums = sums_last((*_scale(n, w_cf), *_scale(d, w_d), maskf))  # per (control point, block)
+    s_n: Vec = (sums[0], sums[1], sums[2])
+    toward: Vec = (sums[3], sums[4], sums[5])
+    v = _rows(cloud.velocities[::m])  # (nb,) components: one velocity per block
+    rel = _sub(v, _rows(xd, column=True))  # dd = xd_o - xd, (k, nb)
+    dd_hat, speed = _unit(rel)
+    fade = jnp.minimum(1.0, speed / jnp.maximum(v_ref, EPS))
+    cf = _scale(_perp(_cross(s_n, _rows(field)), dd_hat), fade)
+    rep = _scale(_perp(_scale(toward, -1.0), dd_hat), fade)
+    total = jnp.stack(sums_last((*cf, *rep, *toward, sums[6])), axis=-1)  # over the blocks
+    count = total[..., 9]
+    mean = total[..., :9] / jnp.maximum(count, 1.0)[..., None]
+    closest, index = _closest(cloud, x[0])
+    return CPForces(
+        cf=mean[..., 0:3],
+        repulsive=mean[..., 3:6],
+        fallback=-mean[..., 6:9],
+        active=count,
+        closest_distance=closest,
+        closest_index=index,
     )
 
 
@@ -223,7 +293,7 @@ def _cp_forces_still(
     def perp(a: Array, u: Array) -> Array:
         return jnp.stack(_perp(_split(a), _split(u)), axis=-1)
 
-    closest, index = _closest(cloud.valid, dist[0])
+    closest, index = _closest(cloud, x[0])
     return CPForces(
         cf=fade * perp(s_c, dd_hat) * scale,
         repulsive=fade * perp(-toward, dd_hat) * scale,
@@ -335,14 +405,18 @@ def _distances(cloud: PointCloud, x: Float[Array, "k 3"]) -> tuple[Vec, Vec, Arr
     return n, d, inv, sq * inv
 
 
-def _closest(valid: Array, dist0: Array) -> tuple[Array, Array]:
+def _closest(cloud: PointCloud, x0: Float[Array, " 3"]) -> tuple[Array, Array]:
     """The first control point's closest valid point (a per-control-point cloud: its row 0):
-    the distance (inf if none) and the first index at it. The index is a second plain min: two
-    vectorised reductions instead of argmin's scalar (value, index) loop; a gather
-    masked[argmin] would also make XLA recompute the distances inside the per-pair kernel
-    (measured 0.077 -> 0.135 ms for the command)."""
-    valid0 = valid if valid.ndim == 1 else valid[0]
-    masked = jnp.where(valid0, dist0, jnp.inf)
-    closest = jnp.min(masked)
+    the distance (inf if none) and the first index at it. Computed apart from the per-pair
+    loop (squared distances of one control point; the index is a second plain min: two
+    vectorised reductions instead of argmin's scalar (value, index) loop): sharing the pair
+    loop's distances made XLA write them out, (agents, k, n) floats per step, for this one
+    consumer (docs/benchmarks.md, "Rigid clouds")."""
+    points = cloud.points if cloud.points.ndim == 2 else cloud.points[0]
+    valid = cloud.valid if cloud.valid.ndim == 1 else cloud.valid[0]
+    d = _sub(_rows(points), _split(x0))
+    masked = jnp.where(valid, _dot(d, d), jnp.inf)
+    closest_sq = jnp.min(masked)
     index = jnp.arange(masked.shape[0], dtype=jnp.int32)
-    return closest, jnp.min(jnp.where(masked == closest, index, masked.shape[0] - 1))
+    first = jnp.min(jnp.where(masked == closest_sq, index, masked.shape[0] - 1))
+    return _sqrt0(closest_sq), first

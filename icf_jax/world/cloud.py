@@ -6,9 +6,14 @@ moving obstacles never change shapes. Two sources:
 - **Primitives** (:func:`cloud_template` + :func:`cloud_at`): the surface of every obstacle is
   sampled at a chosen spacing with analytic normals, *all faces* (not only those visible from a
   sensor: the circular-field force keeps only points whose surface faces the control point,
-  n . d < 0, which is the visibility test per control point). Points are stored in the obstacle
-  frames; ``cloud_at`` moves them to the obstacles' poses at time t and gives each point its
-  obstacle's velocity. Obstacle ids are the obstacles' indices (segmentation is exact).
+  n . d < 0, which is the visibility test per control point). Obstacles translate but do not
+  rotate, so the template stores each point as its offset from its obstacle's position in the
+  world frame (the orientation folded in once) and ``cloud_at`` only adds the obstacles'
+  positions at time t; each point gets its obstacle's velocity. Obstacle ids are the obstacles'
+  indices (segmentation is exact). Each obstacle's points fill whole blocks of ``BLOCK`` slots
+  (the last one padded with invalid slots), so a block is one obstacle moving with one velocity:
+  the forces then sum the points per block and apply the relative velocity and the field vector
+  once per block (``fields.circular``, the rigid path).
 - **Raw points** (:func:`cloud_from_points`): Euclidean clustering segments the points into
   obstacles, and normals are estimated from the k nearest neighbours (PCA), oriented toward a
   sensor position if given, else away from their cluster's centroid (right for convex clusters).
@@ -19,7 +24,6 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
@@ -35,7 +39,9 @@ class PointCloud(PyTree):
 
     ``still`` (static) promises that every velocity is zero (a static scene, a sensor cloud
     without velocities): the relative velocity is then one vector per control point, and the
-    forces factor the same way.
+    forces factor the same way. ``block`` (static) promises that the slots come in blocks of
+    that many consecutive points of one obstacle with one velocity (a posed
+    :class:`CloudTemplate`; 1: no such structure): the forces then factor per block.
     """
 
     points: Float[Array, "n 3"]
@@ -44,19 +50,30 @@ class PointCloud(PyTree):
     obstacle_id: Int[Array, " n"]
     valid: Bool[Array, " n"]
     still: bool = static(default=False)
+    block: int = static(default=1)
 
     @property
     def capacity(self) -> int:
         return int(self.points.shape[0])
 
 
+# Slots per block of a template (one obstacle per block). Larger blocks make the per-pair loop
+# of the rigid force path cheaper and waste more padding slots (up to BLOCK - 1 per obstacle);
+# measured in docs/benchmarks.md ("Rigid clouds").
+BLOCK = 16
+
+
 class CloudTemplate(PyTree):
-    """Surface samples of primitives in their own frames, to be posed by :func:`cloud_at`."""
+    """Surface samples of primitives, to be posed by :func:`cloud_at`: each point's offset from
+    its obstacle's position and its outward normal, both in the world frame [m]; every obstacle
+    fills whole blocks of ``block`` slots (module docstring; 1, the default for a template made
+    by hand: any order)."""
 
     local_points: Float[Array, "n 3"]
     local_normals: Float[Array, "n 3"]
     obstacle_id: Int[Array, " n"]
     valid: Bool[Array, " n"]
+    block: int = static(default=1)
 
 
 def sample_surface(ob: Obstacle, spacing: float) -> tuple[np.ndarray, np.ndarray]:
@@ -73,52 +90,83 @@ def cloud_template(
     capacity: int,
     dtype: jnp.dtype | type = jnp.float32,
 ) -> CloudTemplate:
-    """Sample all obstacles into a template of ``capacity`` points (error if they don't fit)."""
+    """Sample all obstacles into a template of ``capacity`` slots (error if they don't fit; each
+    obstacle takes its points rounded up to whole blocks of ``BLOCK`` slots)."""
     samples = [sample_surface(ob, spacing) for ob in obstacles]
-    total = sum(len(p) for p, _ in samples)
-    if total > capacity:
-        counts = {
-            ob.name or f"#{i}": len(p)
-            for i, (ob, (p, _)) in enumerate(zip(obstacles, samples, strict=True))
-        }
+    return pack_template(
+        [p @ ob.rot.T for ob, (p, _) in zip(obstacles, samples, strict=True)],
+        [n @ ob.rot.T for ob, (_, n) in zip(obstacles, samples, strict=True)],
+        capacity,
+        dtype,
+        [ob.name or f"#{i}" for i, ob in enumerate(obstacles)],
+    )
+
+
+def pack_template(
+    offsets: Sequence[np.ndarray],
+    normals: Sequence[np.ndarray],
+    capacity: int,
+    dtype: jnp.dtype | type = jnp.float32,
+    names: Sequence[str] | None = None,
+) -> CloudTemplate:
+    """A template from each obstacle's points: world-frame offsets from its position and unit
+    normals, (m_i, 3) arrays per obstacle (obstacle i is row i of the scene's ObstacleSet)."""
+    blocks = [-(-len(p) // BLOCK) for p in offsets]
+    total = BLOCK * sum(blocks)
+    if total > capacity or capacity % BLOCK:
+        names = names or [f"#{i}" for i in range(len(offsets))]
+        counts = {name: len(p) for name, p in zip(names, offsets, strict=True)}
         raise ObstacleError(
-            f"sampling at spacing {spacing} m gives {total} points {counts}, more than the cloud "
-            f"capacity {capacity}; raise the capacity or the spacing"
+            f"sampling gives {sum(counts.values())} points {counts} in {total} slots (blocks of "
+            f"{BLOCK} per obstacle), more than the cloud capacity {capacity}; raise the capacity "
+            f"(a multiple of {BLOCK}) or the spacing"
+            if total > capacity
+            else f"cloud capacity {capacity} must be a multiple of the block size {BLOCK}"
         )
     pts = np.zeros((capacity, 3))
     nrm = np.zeros((capacity, 3))
     nrm[:, 2] = 1.0
     ids = np.zeros(capacity, dtype=np.int32)
+    valid = np.zeros(capacity, dtype=bool)
     start = 0
-    for i, (p, n) in enumerate(samples):
-        pts[start : start + len(p)] = p
-        nrm[start : start + len(p)] = n
-        ids[start : start + len(p)] = i
-        start += len(p)
+    for i, (p, n, b) in enumerate(zip(offsets, normals, blocks, strict=True)):
+        m = len(p)
+        pts[start : start + m] = p
+        nrm[start : start + m] = n
+        valid[start : start + m] = True
+        ids[start : start + BLOCK * b] = i
+        start += BLOCK * b
     return CloudTemplate(
         local_points=jnp.asarray(pts, dtype=dtype),
         local_normals=jnp.asarray(nrm, dtype=dtype),
         obstacle_id=jnp.asarray(ids),
-        valid=jnp.arange(capacity) < total,
+        valid=jnp.asarray(valid),
+        block=BLOCK,
     )
 
 
 def cloud_at(template: CloudTemplate, obs: ObstacleSet, t: Float[ArrayLike, ""]) -> PointCloud:
-    """The cloud with every obstacle at its pose at time ``t`` [s] (jittable; shapes fixed)."""
+    """The cloud with every obstacle at its position at time ``t`` [s] (jittable; shapes fixed).
+
+    Positions and velocities are looked up once per block and broadcast over its slots: the
+    posed points are a broadcast add that XLA fuses into the force loop, with no per-point
+    gather (measured in docs/benchmarks.md, "Rigid clouds")."""
     positions, velocities = obstacle_states(obs, t)
-    rot = obs.rot[template.obstacle_id]
-    points = positions[template.obstacle_id] + jnp.einsum(
-        "nij,nj->ni", rot, template.local_points, precision=jax.lax.Precision.HIGHEST
-    )
-    normals = jnp.einsum(
-        "nij,nj->ni", rot, template.local_normals, precision=jax.lax.Precision.HIGHEST
-    )
+    m = template.block
+    nb = template.local_points.shape[0] // m
+    block_id = template.obstacle_id[::m]
+
+    def per_slot(a: Array) -> Array:  # (nb, ...) -> (n, ...): each block's value on its slots
+        return jnp.broadcast_to(a[:, None], (nb, m, *a.shape[1:])).reshape(nb * m, *a.shape[1:])
+
+    offsets = template.local_points.reshape(nb, m, 3)
     return PointCloud(
-        points=points,
-        normals=normals,
-        velocities=velocities[template.obstacle_id],
+        points=(positions[block_id][:, None, :] + offsets).reshape(nb * m, 3),
+        normals=template.local_normals,
+        velocities=per_slot(velocities[block_id]),
         obstacle_id=template.obstacle_id,
-        valid=template.valid & obs.valid[template.obstacle_id],
+        valid=template.valid & per_slot(obs.valid[block_id]),
+        block=m,
     )
 
 
