@@ -242,6 +242,15 @@ def damped_pinv(
 
     J J^T + (lambda^2 + 1e-9) I is symmetric positive definite, so the inverse is two
     triangular solves on its Cholesky factor."""
+    return damped_inverse(jac, lambda_0, m_0)[0]
+
+
+def damped_inverse(
+    jac: Float[Array, "m n"], lambda_0: Float[Array, ""], m_0: Float[Array, ""]
+) -> tuple[Float[Array, "n m"], Float[Array, ""]]:
+    """:func:`damped_pinv` J^T (J J^T + c I)^-1 and det(J J^T + c I), c = lambda^2 + 1e-9 its
+    damping (lambda from the manipulability below ``m_0``): the determinant is the squared
+    product of the Cholesky factor's diagonal, for :func:`manipulability_gradient`."""
     jjt = jac @ jac.T
     manip_sq = jnp.maximum(_det(jjt), 0.0)  # m^2, no sqrt: finite gradient at 0
     lam2 = jnp.where(manip_sq < m_0**2, lambda_0**2 * (1.0 - manip_sq / m_0**2), 0.0)
@@ -249,9 +258,11 @@ def damped_pinv(
     chol = jax.lax.linalg.cholesky(jjt + (lam2 + 1e-9) * eye, symmetrize_input=False)
     half = jax.lax.linalg.triangular_solve(chol, jac, left_side=True, lower=True)  # L^-1 J
     # J^T (L L^T)^-1 = (L^-T L^-1 J)^T
-    return jax.lax.linalg.triangular_solve(
+    pinv = jax.lax.linalg.triangular_solve(
         chol, half, left_side=True, lower=True, transpose_a=True
     ).T
+    root = reduce(operator.mul, (chol[i, i] for i in range(jac.shape[0])))
+    return pinv, root * root
 
 
 def joint_limit_acceleration(
@@ -300,12 +311,20 @@ def _scale_into(qd: Float[Array, " n"], dq_max: Float[Array, " n"]) -> Float[Arr
 
 
 def manipulability_gradient(
-    model: RobotModel, kin: Kinematics, jac_ee: Float[Array, "6 n"]
+    model: RobotModel,
+    kin: Kinematics,
+    jac_ee: Float[Array, "6 n"],
+    pinv: Float[Array, "n 6"],
+    det_damped: Float[Array, ""],
 ) -> Float[Array, " n"]:
-    """d det(J J^T) / dq of the end-effector Jacobian J (= m^2; finite at singularities).
+    """d det(J J^T + c I) / dq of the end-effector Jacobian J at the damping c of ``pinv``
+    (held fixed; :func:`damped_inverse` gives ``pinv`` and ``det_damped``): away from
+    singular poses c = 1e-9 and this is the gradient of det(J J^T) = m^2; near them the
+    gradient of the damped determinant, finite everywhere.
 
-    The chain rule over J: G = d det(J J^T) / dJ (autodiff of a 6x6 determinant, JAX's
-    tangent rule) contracted with the kinematic Hessian dJ/dq, which for hinges and slides is
+    The chain rule over J: G = d det(M_c) / dJ = 2 det(M_c) M_c^-1 J = 2 det(M_c) pinv^T
+    (M_c = J J^T + c I; no factorisation of its own: the pseudo-inverse's Cholesky factor
+    gives both), contracted with the kinematic Hessian dJ/dq, which for hinges and slides is
     closed-form (Haviland and Corke, "Manipulator Differential Kinematics", 2023): with w_i the
     axis of joint i if it is a hinge (else 0) and J_j = (linear; angular) column j,
 
@@ -314,7 +333,9 @@ def manipulability_gradient(
 
     and zero for joints off the end effector's chain. Equal to autodiff through the kinematics
     (tested), without a second, differentiated forward-kinematics pass in every command and
-    every agent step."""
+    every agent step, and without autodiff of a determinant (an LU factorisation, its pivots'
+    permutation as a 6-iteration loop and three triangular solves in every step, measured in
+    docs/benchmarks.md)."""
     chain = np.asarray(model.chain, dtype=bool)
     on = chain[model.ee_body]  # joints that move the end effector
     # up[i, j]: joint i is joint j or one of its ancestors (both on the end effector's chain)
@@ -326,7 +347,7 @@ def manipulability_gradient(
     cross_ang = jnp.cross(w[:, None, :], ang[None, :, :])
     d_lin = jnp.where(up[..., None], cross_lin, jnp.swapaxes(cross_lin, 0, 1))  # [i, j]
     d_ang = jnp.where(up[..., None], cross_ang, 0.0)  # off-chain entries: w and J are 0
-    g = jax.grad(lambda j: jnp.linalg.det(j @ j.T))(jac_ee)  # (6, n)
+    g = 2.0 * det_damped * pinv.T  # (6, n)
     return jnp.einsum("aj,ija->i", g[:3], d_lin) + jnp.einsum("aj,ija->i", g[3:], d_ang)
 
 
@@ -335,11 +356,13 @@ def nullspace_manipulability(
     kin: Kinematics,
     jac_ee: Float[Array, "6 n"],
     pinv: Float[Array, "n 6"],
+    det_damped: Float[Array, ""],
 ) -> Float[Array, " n"]:
     """Unit-gain nullspace acceleration toward higher manipulability: the gradient of
-    det(J J^T) = m^2 (finite at singularities, unlike that of m) projected on the nullspace of
-    the end-effector Jacobian, so the end-effector motion is unchanged to first order."""
-    grad = manipulability_gradient(model, kin, jac_ee)
+    det(J J^T + c I) (:func:`manipulability_gradient`; finite at singularities, unlike that of
+    m) projected on the nullspace of the end-effector Jacobian, so the end-effector motion is
+    unchanged to first order."""
+    grad = manipulability_gradient(model, kin, jac_ee, pinv, det_damped)
     return grad - pinv @ (jac_ee @ grad)  # (I - J^# J) grad, with J^# = damped_pinv
 
 
@@ -492,11 +515,14 @@ def control_command(
     f_ee = jnp.concatenate([f_av_ee + jnp.where(follow, 0.0, kv) * f_vlc, f_rot])
     f_ee = f_ee.at[3:].multiply(jnp.where(follow, 0.0, 1.0))
 
-    pinv = damped_pinv(jac.ee, p.lambda_0, p.m_0)  # once, for the command and both nullspaces
+    # once, for the command and both nullspaces
+    pinv, det_damped = damped_inverse(jac.ee, p.lambda_0, p.m_0)
     qdd_jla = joint_limit_acceleration(q, model.q_lower, model.q_upper, p.k_jla, p.jla_margin)
     qdd_jla = qdd_jla + jax.lax.cond(
         p.k_ns > 0,
-        lambda: (p.k_ns * nullspace_manipulability(model, kin, jac.ee, pinv)).astype(q.dtype),
+        lambda: (p.k_ns * nullspace_manipulability(model, kin, jac.ee, pinv, det_damped)).astype(
+            q.dtype
+        ),
         lambda: jnp.zeros_like(q),
     )
     qdd_jla = qdd_jla + jax.lax.cond(

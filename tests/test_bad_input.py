@@ -179,7 +179,7 @@ API_CASES = [
     ("q NaN", lambda c, cl, q: c.command(q * np.nan, np.zeros(7), cl),
      "joint positions q [rad] contains NaN/inf"),
     ("valid length", lambda c, cl, q: c.command(q, np.zeros(7), cl.replace(valid=cl.valid[:-1])),
-     "cloud valid and obstacle_id must have shape (512,), got (511,)"),
+     "cloud valid and obstacle_id must have shape (256,), got (255,)"),
     ("valid dtype", lambda c, cl, q: c.command(
         q, np.zeros(7), cl.replace(valid=cl.valid.astype(jnp.float32))),
      "cloud valid: expected a bool mask, got dtype float32"),

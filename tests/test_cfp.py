@@ -23,7 +23,7 @@ from icf_jax.agents.cost import (
 )
 from icf_jax.agents.pool import Agent, AgentPool, Evaluation, PoolConfig, switch_fallback
 from icf_jax.agents.rollout import initial_state
-from icf_jax.control import damped_pinv, make_params, nullspace_manipulability
+from icf_jax.control import damped_inverse, make_params, nullspace_manipulability
 from icf_jax.planners.cfp import CFPPlanner
 from icf_jax.planners.planner import Decision, FixedPlanner
 from icf_jax.planners.registry import make_planner
@@ -112,8 +112,8 @@ def test_nullspace_term_keeps_end_effector_and_raises_manipulability(static1):
     for _ in range(5):
         q = jnp.asarray(rng.uniform(model.q_lower * 0.8, model.q_upper * 0.8))
         jac = jacobians(model, forward_kinematics(model, q)).ee
-        pinv = damped_pinv(jac, jnp.float64(0.1), jnp.float64(0.01))
-        qdd = nullspace_manipulability(model, forward_kinematics(model, q), jac, pinv)
+        pinv, det_damped = damped_inverse(jac, jnp.float64(0.1), jnp.float64(0.01))
+        qdd = nullspace_manipulability(model, forward_kinematics(model, q), jac, pinv, det_damped)
         assert float(jnp.linalg.norm(jac @ qdd)) < 1e-6 * max(1.0, float(jnp.linalg.norm(qdd)))
 
         def m2(q):
@@ -406,29 +406,47 @@ TREE_ARM = """<mujoco><worldbody>
 
 @pytest.mark.parametrize("robot", ["panda", "ur5e", "tree"])
 def test_manipulability_gradient_matches_autodiff(robot):
-    """The closed-form kinematic Hessian gives d det(J J^T)/dq as autodiff through the
-    kinematics does: hinges, a slide, a joint off the end effector's chain."""
+    """The closed-form kinematic Hessian and the pseudo-inverse's factorisation give
+    d det(J J^T + c I)/dq (c the damping, held fixed) as autodiff through the kinematics does:
+    hinges, a slide, a joint off the end effector's chain, poses near singular ones (damped)
+    and away from them, where it is the gradient of det(J J^T)."""
     import mujoco
 
-    from icf_jax.control import manipulability_gradient
+    from icf_jax.control import _det, manipulability_gradient
 
     if robot == "tree":
         mj = mujoco.MjModel.from_xml_string(TREE_ARM)
         model = ij.RobotModel.from_mjmodel(mj, velocity_limits=[1.0] * 5, dtype=jnp.float64)
     else:
         model = ij.robot_source(robot).model(dtype=jnp.float64)
+    lambda_0, m_0 = jnp.float64(0.1), jnp.float64(0.01)
+    EYE6 = jnp.eye(6, dtype=jnp.float64)  # noqa: N806
 
-    def m2(q):
-        j = jacobians(model, forward_kinematics(model, q)).ee
-        return jnp.linalg.det(j @ j.T)
+    def jac_at(q):
+        return jacobians(model, forward_kinematics(model, q)).ee
+
+    def damping(j):  # damped_inverse's rule
+        m2 = jnp.maximum(_det(j @ j.T), 0.0)
+        return jnp.where(m2 < m_0**2, lambda_0**2 * (1 - m2 / m_0**2), 0.0) + 1e-9
 
     rng = np.random.default_rng(0)
     lo = np.maximum(np.asarray(model.q_lower), -2.5)
     hi = np.minimum(np.asarray(model.q_upper), 2.5)
-    for _ in range(5):
-        q = jnp.asarray(rng.uniform(lo, hi))
+    damped = undamped = 0
+    poses = [rng.uniform(lo, hi) for _ in range(8)] + [np.zeros(model.num_joints)]  # zero: singular
+    for q in map(jnp.asarray, poses):
         kin = forward_kinematics(model, q)
-        got = manipulability_gradient(model, kin, jacobians(model, kin).ee)
-        want = jax.grad(m2)(q)
-        scale = max(float(jnp.max(jnp.abs(want))), 1e-6)
-        np.testing.assert_allclose(np.asarray(got), np.asarray(want), atol=1e-10 * scale)
+        jac = jacobians(model, kin).ee
+        pinv, det_damped = damped_inverse(jac, lambda_0, m_0)
+        got = manipulability_gradient(model, kin, jac, pinv, det_damped)
+        c = damping(jac)
+        want = jax.grad(lambda q, c=c: jnp.linalg.det(jac_at(q) @ jac_at(q).T + c * EYE6))(q)
+        scale = max(float(jnp.max(jnp.abs(want))), 1e-12)
+        np.testing.assert_allclose(np.asarray(got), np.asarray(want), atol=1e-9 * scale)
+        if float(c) < 1e-8:  # undamped: the gradient of m^2 itself
+            undamped += 1
+            plain = jax.grad(lambda q: jnp.linalg.det(jac_at(q) @ jac_at(q).T))(q)
+            np.testing.assert_allclose(np.asarray(got), np.asarray(plain), atol=1e-5 * scale)
+        else:
+            damped += 1
+    assert damped > 0 and (robot == "tree" or undamped > 0)

@@ -118,7 +118,7 @@ def test_open_loop_runs_compile_no_program_after_the_first():
             counting["n"] += 1
 
     monitoring.register_event_duration_secs_listener(count)
-    first_scene = random_scenario(100, dynamic_probability=0.0)
+    first_scene = random_scenario(103, dynamic_probability=0.0)
     first = simulate_global(first_scene, "rrtconnect")
     second_scene = random_scenario(106, dynamic_probability=0.0)
     assert len(second_scene.obstacles) != len(first_scene.obstacles)

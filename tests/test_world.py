@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 from conftest import assert_close
 
+import icf_jax as ij
 from icf_jax.world.cloud import (
     cloud_at,
     cloud_from_points,
@@ -304,6 +307,7 @@ def test_obstacle_padding_changes_no_field_vector_or_command():
             jnp.zeros_like(points),
             kin.ee_pos,
             jax.random.PRNGKey(3),
+            np.int32(0),
             HEURISTICS,
         )  # fmt: skip
         for w in (exact, padded)
@@ -319,3 +323,34 @@ def test_obstacle_padding_changes_no_field_vector_or_command():
         )
     assert np.abs(np.asarray(commands[0])).max() > 1e-3
     assert_close(commands[1], commands[0], 1e-6)
+
+
+def test_cloud_capacity_rounds_up_to_few_sizes_with_bounded_padding():
+    from icf_jax.world.scene import cloud_capacity
+
+    sizes = {cloud_capacity(n) for n in range(1, 20_000)}
+    assert len(sizes) == 14  # 256 ... 24,576: two sizes per octave
+    for n in range(256, 20_000, 7):
+        c = cloud_capacity(n)
+        assert n <= c <= 1.5 * n and c % 128 == 0
+
+
+def test_built_world_templates_fit_their_blocks():
+    """Every obstacle's points take whole blocks: the capacity counts the padded slots (an
+    obstacle just over a block boundary needs a block more than its points)."""
+    from icf_jax.world.cloud import BLOCK
+    from icf_jax.world.scenarios import Scenario
+    from icf_jax.world.scene import build_world
+
+    base = ij.load_scenario("static1")
+    for radius in np.linspace(0.05, 0.2, 7):
+        obs = [Obstacle("sphere", (float(radius),), (0.5, 0.3 * k - 0.3, 0.5)) for k in range(3)]
+        world = build_world(dataclasses.replace(base, obstacles=tuple(obs)))
+        tpl = world.template
+        ids = np.asarray(tpl.obstacle_id).reshape(-1, BLOCK)
+        valid = np.asarray(tpl.valid).reshape(-1, BLOCK)
+        assert np.all(ids == ids[:, :1])
+        for k in range(3):  # each obstacle's points: the leading slots of its own blocks
+            mine = np.flatnonzero(ids[:, 0] == k)
+            assert valid[mine].sum() == len(sample_surface(obs[k], 0.03)[0])
+    assert isinstance(base, Scenario)

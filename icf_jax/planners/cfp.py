@@ -56,10 +56,14 @@ def heuristic_field_sets(
     velocities: jax.Array,
     start: jax.Array,
     key: jax.Array,
+    call: jax.Array,
     heuristics: tuple[str, ...],
 ) -> jax.Array:
     """Field vectors [heuristic, point, obstacle, 3] of control points at ``points`` (velocity
-    ``velocities``) in the world snapshot taken at real time ``t``, ``agent_t`` later."""
+    ``velocities``) in the world snapshot taken at real time ``t``, ``agent_t`` later; random
+    draws from ``key`` folded with the ``call`` count (inside the call: an eager fold_in cost
+    ~1 ms per encounter on the host), or from ``key`` itself where ``call`` < 0."""
+    key = jnp.where(call >= 0, jax.random.fold_in(key, jnp.maximum(call, 0)), key)
     snap = snapshot_world(world, t)
     cloud = scene_cloud(snap, agent_t)
     num_obstacles = world.obstacles.capacity
@@ -92,17 +96,18 @@ class EncounterSpawner:
     def field_sets(self, t: float, agent_t: float, points, velocities) -> np.ndarray:
         """Field vectors [heuristic, point, obstacle, 3] (see :func:`heuristic_field_sets`)."""
         assert self.start_pos is not None
-        key = jax.random.fold_in(self.key, self.calls)
+        call = np.int32(self.calls)
         self.calls += 1
-        dtype = self.world.model.dtype
+        dtype = np.dtype(self.world.model.dtype)  # NumPy arguments: converted by the call itself
         sets = heuristic_field_sets(
             self.world,
-            jnp.asarray(t, dtype),
-            jnp.asarray(agent_t, dtype),
-            jnp.asarray(points, dtype),
-            jnp.asarray(velocities, dtype),
+            np.asarray(t, dtype),
+            np.asarray(agent_t, dtype),
+            np.asarray(points, dtype),
+            np.asarray(velocities, dtype),
             self.start_pos,
-            key,
+            self.key,
+            call,
             self.heuristics,
         )
         return np.asarray(sets)

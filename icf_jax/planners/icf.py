@@ -395,6 +395,7 @@ class ICFPlanner:
             jnp.zeros_like(points),
             kin.ee_pos,
             jax.random.PRNGKey(self.seed),
+            np.int32(-1),  # the seed's key itself
             ROOT_HEURISTICS,
         )
         self.default_field = sets[0]  # B_best before any agent was evaluated: goal heuristic

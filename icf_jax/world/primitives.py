@@ -48,7 +48,9 @@ def _motion_eval(pos0, kind, velocity, times, wps, amplitude, frequency, phase, 
     omega = 2 * np.pi * frequency
     # Piecewise linear through the waypoints, held constant outside [times[0], times[-1]].
     tc = xp.clip(t, times[0], times[-1])
-    seg = xp.clip(xp.searchsorted(times, tc, side="right") - 1, 0, MAX_WAYPOINTS - 2)
+    # the segment: waypoint times at or before tc, counted (searchsorted is a loop of small
+    # kernels in every agent step; MAX_WAYPOINTS comparisons fuse into one)
+    seg = xp.clip(xp.sum(times <= tc) - 1, 0, MAX_WAYPOINTS - 2)
     dt = times[seg + 1] - times[seg]
     slope = (wps[seg + 1] - wps[seg]) / xp.where(dt > 0, dt, 1.0)
     inside = (t >= times[0]) & (t < times[-1])

@@ -14,7 +14,7 @@ from jaxtyping import Array, Float
 
 from .._pytree import PyTree
 from ..robot.model import RobotModel
-from .cloud import CloudTemplate, PointCloud, cloud_at, cloud_template, sample_surface
+from .cloud import BLOCK, CloudTemplate, PointCloud, cloud_at, cloud_template, sample_surface
 from .distance_map import DistanceMap
 from .neighbours import CloudIndex, build_index, fitted, robot_grid
 from .primitives import ObstacleSet, stack_obstacles
@@ -43,6 +43,17 @@ def scene_cloud(world: World, t: Float[Array, ""]) -> PointCloud:
     return cloud_at(world.template, world.obstacles, t)
 
 
+def cloud_capacity(slots: int) -> int:
+    """The capacity for a template of ``slots`` slots: the next of 256, 384, 512, 768, 1024,
+    1536, ... (powers of two and 1.5 times them): few distinct shapes across scenes (each one a
+    compilation), at most a third of the slots padding (every slot costs the agents' force
+    loop the same, valid or not)."""
+    size = 256
+    while size < slots:
+        size = size * 3 // 2 if size & (size - 1) == 0 else size * 4 // 3
+    return size
+
+
 # A static scene whose cloud has more points than this is range-culled by default: below it the
 # all-points forces are as fast (measured in scripts/bench_control.py).
 CULL_MIN_POINTS = 2048
@@ -56,17 +67,17 @@ def build_world(
 ) -> World:
     """The jitted core's view of a scenario: model, cloud template, obstacle set, goal.
 
-    ``spacing`` [m] is the surface sampling of the obstacles; the cloud capacity is rounded up to
-    a multiple of 512 unless given and the obstacle capacity to a block of rows
-    (:func:`~icf_jax.world.primitives.obstacle_capacity`), so similar scenes share
-    compilations. ``cull``: give the world a fixed cloud and its range-culling index (only for
+    ``spacing`` [m] is the surface sampling of the obstacles; the cloud capacity, unless given,
+    is the template's slots rounded up (:func:`cloud_capacity`) and the obstacle capacity a
+    block of rows (:func:`~icf_jax.world.primitives.obstacle_capacity`), so similar scenes
+    share compilations. ``cull``: give the world a fixed cloud and its range-culling index (only for
     scenes whose obstacles are all static); by default when the scene is static and its cloud
     has more than ``CULL_MIN_POINTS`` points.
     """
     model = scenario.robot.model()
     if capacity is None:
-        count = sum(len(sample_surface(ob, spacing)[0]) for ob in scenario.obstacles)
-        capacity = max(512, -(-count // 512) * 512)
+        slots = sum(-(-len(sample_surface(ob, spacing)[0]) // BLOCK) for ob in scenario.obstacles)
+        capacity = cloud_capacity(BLOCK * slots)
     template = cloud_template(scenario.obstacles, spacing, capacity, dtype=model.dtype)
     obstacles = stack_obstacles(scenario.obstacles)
     world = World(
