@@ -415,7 +415,7 @@ def test_rigid_path_matches_numpy(seed):
     """A posed template (blocks of one obstacle each, one velocity per block): the rigid kernel
     with one field vector per block against the NumPy transcription with those vectors on every
     point, and its closest point against a brute-force search."""
-    from icf_jax.world.cloud import BLOCK, cloud_at, cloud_template
+    from icf_jax.world.cloud import cloud_at, cloud_template
     from icf_jax.world.obstacles import Motion, Obstacle
     from icf_jax.world.primitives import stack_obstacles
 
@@ -429,15 +429,16 @@ def test_rigid_path_matches_numpy(seed):
     ]  # fmt: skip
     tpl = cloud_template(obs, 0.03, 1024, dtype=jnp.float64)
     cloud = cloud_at(tpl, stack_obstacles(obs, capacity=4, dtype=jnp.float64), 0.3)
-    assert cloud.block == BLOCK > 1
+    block = cloud.block
+    assert block > 1
     ids = np.asarray(cloud.obstacle_id)
-    assert np.all(ids.reshape(-1, BLOCK) == ids[::BLOCK, None])  # one obstacle per block
+    assert np.all(ids.reshape(-1, block) == ids[::block, None])  # one obstacle per block
     xs = rng.uniform(-0.1, 0.1, size=(4, 3))
     xds = rng.normal(scale=0.2, size=(4, 3))
     xds[1] = np.asarray(cloud.velocities)[0] + 0.01  # relative speed below v_ref: the fade
     per_obstacle = rng.normal(size=(4, 4, 3))
     got = cp_forces(
-        cloud, jnp.asarray(xs), jnp.asarray(xds), jnp.asarray(per_obstacle[:, ids[::BLOCK]]),
+        cloud, jnp.asarray(xs), jnp.asarray(xds), jnp.asarray(per_obstacle[:, ids[::block]]),
         K_CF, D_RANGE, ALPHA, BETA, V_REF,
     )  # fmt: skip
     for k in range(4):

@@ -307,7 +307,6 @@ def test_obstacle_padding_changes_no_field_vector_or_command():
             jnp.zeros_like(points),
             kin.ee_pos,
             jax.random.PRNGKey(3),
-            np.int32(0),
             HEURISTICS,
         )  # fmt: skip
         for w in (exact, padded)
@@ -338,7 +337,6 @@ def test_cloud_capacity_rounds_up_to_few_sizes_with_bounded_padding():
 def test_built_world_templates_fit_their_blocks():
     """Every obstacle's points take whole blocks: the capacity counts the padded slots (an
     obstacle just over a block boundary needs a block more than its points)."""
-    from icf_jax.world.cloud import BLOCK
     from icf_jax.world.scenarios import Scenario
     from icf_jax.world.scene import build_world
 
@@ -347,8 +345,8 @@ def test_built_world_templates_fit_their_blocks():
         obs = [Obstacle("sphere", (float(radius),), (0.5, 0.3 * k - 0.3, 0.5)) for k in range(3)]
         world = build_world(dataclasses.replace(base, obstacles=tuple(obs)))
         tpl = world.template
-        ids = np.asarray(tpl.obstacle_id).reshape(-1, BLOCK)
-        valid = np.asarray(tpl.valid).reshape(-1, BLOCK)
+        ids = np.asarray(tpl.obstacle_id).reshape(-1, tpl.block)
+        valid = np.asarray(tpl.valid).reshape(-1, tpl.block)
         assert np.all(ids == ids[:, :1])
         for k in range(3):  # each obstacle's points: the leading slots of its own blocks
             mine = np.flatnonzero(ids[:, 0] == k)

@@ -56,8 +56,8 @@ def heuristic_field_sets(
     velocities: jax.Array,
     start: jax.Array,
     key: jax.Array,
-    call: jax.Array,
     heuristics: tuple[str, ...],
+    call: jax.Array | int = -1,
 ) -> jax.Array:
     """Field vectors [heuristic, point, obstacle, 3] of control points at ``points`` (velocity
     ``velocities``) in the world snapshot taken at real time ``t``, ``agent_t`` later; random
@@ -96,7 +96,7 @@ class EncounterSpawner:
     def field_sets(self, t: float, agent_t: float, points, velocities) -> np.ndarray:
         """Field vectors [heuristic, point, obstacle, 3] (see :func:`heuristic_field_sets`)."""
         assert self.start_pos is not None
-        call = np.int32(self.calls)
+        call = self.calls  # a Python int: the same abstract value as the default
         self.calls += 1
         dtype = np.dtype(self.world.model.dtype)  # NumPy arguments: converted by the call itself
         sets = heuristic_field_sets(
@@ -107,8 +107,8 @@ class EncounterSpawner:
             np.asarray(velocities, dtype),
             self.start_pos,
             self.key,
-            call,
             self.heuristics,
+            call,
         )
         return np.asarray(sets)
 

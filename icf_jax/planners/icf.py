@@ -395,8 +395,8 @@ class ICFPlanner:
             jnp.zeros_like(points),
             kin.ee_pos,
             jax.random.PRNGKey(self.seed),
-            np.int32(-1),  # the seed's key itself
             ROOT_HEURISTICS,
+            -1,  # the seed's key itself (passed, not defaulted: one compilation with the spawner's)
         )
         self.default_field = sets[0]  # B_best before any agent was evaluated: goal heuristic
         if self.profile.heuristic_agents:

@@ -10,7 +10,7 @@ moving obstacles never change shapes. Two sources:
   rotate, so the template stores each point as its offset from its obstacle's position in the
   world frame (the orientation folded in once) and ``cloud_at`` only adds the obstacles'
   positions at time t; each point gets its obstacle's velocity. Obstacle ids are the obstacles'
-  indices (segmentation is exact). Each obstacle's points fill whole blocks of ``BLOCK`` slots
+  indices (segmentation is exact). Each obstacle's points fill whole blocks of slots
   (the last one padded with invalid slots), so a block is one obstacle moving with one velocity:
   the forces then sum the points per block and apply the relative velocity and the field vector
   once per block (``fields.circular``, the rigid path).
@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
@@ -57,10 +58,19 @@ class PointCloud(PyTree):
         return int(self.points.shape[0])
 
 
-# Slots per block of a template (one obstacle per block). Larger blocks make the per-pair loop
-# of the rigid force path cheaper and waste more padding slots (up to BLOCK - 1 per obstacle);
-# measured in docs/benchmarks.md ("Rigid clouds").
+# Slots per block of a template (one obstacle per block), by platform. Larger blocks make the
+# per-block sums of the rigid force path cheaper and waste more padding slots (up to a block
+# less one per obstacle). Measured (docs/benchmarks.md, "Rigid clouds"), 1,000 moving points:
+# on 2 CPU cores 16, 32 and 64 within the spread (38-39k agent-steps/s, 64 agents); on an H100
+# 4.3 / 6.6 / 8.0 / 9.2e6 agent-steps/s for 16 / 32 / 64 / 128 (4,096 agents): XLA's GPU
+# reduction over a row of 16 is slow.
 BLOCK = 16
+GPU_BLOCK = 128
+
+
+def default_block() -> int:
+    """The block size for templates made on this process's default JAX backend."""
+    return BLOCK if jax.default_backend() == "cpu" else GPU_BLOCK
 
 
 class CloudTemplate(PyTree):
@@ -89,9 +99,11 @@ def cloud_template(
     spacing: float,
     capacity: int,
     dtype: jnp.dtype | type = jnp.float32,
+    block: int | None = None,
 ) -> CloudTemplate:
     """Sample all obstacles into a template of ``capacity`` slots (error if they don't fit; each
-    obstacle takes its points rounded up to whole blocks of ``BLOCK`` slots)."""
+    obstacle takes its points rounded up to whole blocks of ``block`` slots, by default
+    :func:`default_block`)."""
     samples = [sample_surface(ob, spacing) for ob in obstacles]
     return pack_template(
         [p @ ob.rot.T for ob, (p, _) in zip(obstacles, samples, strict=True)],
@@ -99,6 +111,7 @@ def cloud_template(
         capacity,
         dtype,
         [ob.name or f"#{i}" for i, ob in enumerate(obstacles)],
+        block,
     )
 
 
@@ -108,20 +121,25 @@ def pack_template(
     capacity: int,
     dtype: jnp.dtype | type = jnp.float32,
     names: Sequence[str] | None = None,
+    block: int | None = None,
 ) -> CloudTemplate:
     """A template from each obstacle's points: world-frame offsets from its position and unit
-    normals, (m_i, 3) arrays per obstacle (obstacle i is row i of the scene's ObstacleSet)."""
-    blocks = [-(-len(p) // BLOCK) for p in offsets]
-    total = BLOCK * sum(blocks)
-    if total > capacity or capacity % BLOCK:
+    normals, (m_i, 3) arrays per obstacle (obstacle i is row i of the scene's ObstacleSet), in
+    blocks of ``block`` slots (default :func:`default_block`)."""
+    size = default_block() if block is None else int(block)
+    if size < 1:
+        raise ObstacleError(f"block size {block} must be a positive number of slots")
+    blocks = [-(-len(p) // size) for p in offsets]
+    total = size * sum(blocks)
+    if total > capacity or capacity % size:
         names = names or [f"#{i}" for i in range(len(offsets))]
         counts = {name: len(p) for name, p in zip(names, offsets, strict=True)}
         raise ObstacleError(
             f"sampling gives {sum(counts.values())} points {counts} in {total} slots (blocks of "
-            f"{BLOCK} per obstacle), more than the cloud capacity {capacity}; raise the capacity "
-            f"(a multiple of {BLOCK}) or the spacing"
+            f"{size} per obstacle), more than the cloud capacity {capacity}; raise the capacity "
+            f"(a multiple of {size}) or the spacing"
             if total > capacity
-            else f"cloud capacity {capacity} must be a multiple of the block size {BLOCK}"
+            else f"cloud capacity {capacity} must be a multiple of the block size {size}"
         )
     pts = np.zeros((capacity, 3))
     nrm = np.zeros((capacity, 3))
@@ -134,14 +152,14 @@ def pack_template(
         pts[start : start + m] = p
         nrm[start : start + m] = n
         valid[start : start + m] = True
-        ids[start : start + BLOCK * b] = i
-        start += BLOCK * b
+        ids[start : start + size * b] = i
+        start += size * b
     return CloudTemplate(
         local_points=jnp.asarray(pts, dtype=dtype),
         local_normals=jnp.asarray(nrm, dtype=dtype),
         obstacle_id=jnp.asarray(ids),
         valid=jnp.asarray(valid),
-        block=BLOCK,
+        block=size,
     )
 
 

@@ -14,7 +14,14 @@ from jaxtyping import Array, Float
 
 from .._pytree import PyTree
 from ..robot.model import RobotModel
-from .cloud import BLOCK, CloudTemplate, PointCloud, cloud_at, cloud_template, sample_surface
+from .cloud import (
+    CloudTemplate,
+    PointCloud,
+    cloud_at,
+    cloud_template,
+    default_block,
+    sample_surface,
+)
 from .distance_map import DistanceMap
 from .neighbours import CloudIndex, build_index, fitted, robot_grid
 from .primitives import ObstacleSet, stack_obstacles
@@ -75,10 +82,11 @@ def build_world(
     has more than ``CULL_MIN_POINTS`` points.
     """
     model = scenario.robot.model()
+    block = default_block()
     if capacity is None:
-        slots = sum(-(-len(sample_surface(ob, spacing)[0]) // BLOCK) for ob in scenario.obstacles)
-        capacity = cloud_capacity(BLOCK * slots)
-    template = cloud_template(scenario.obstacles, spacing, capacity, dtype=model.dtype)
+        slots = sum(-(-len(sample_surface(ob, spacing)[0]) // block) for ob in scenario.obstacles)
+        capacity = cloud_capacity(block * slots)
+    template = cloud_template(scenario.obstacles, spacing, capacity, model.dtype, block)
     obstacles = stack_obstacles(scenario.obstacles)
     world = World(
         model=model,
