@@ -32,7 +32,7 @@ from icf_jax.agents.rollout import initial_state
 from icf_jax.bench.report import device_description, today, update_section
 from icf_jax.control import make_params
 from icf_jax.runtime import set_xla_flags
-from icf_jax.world.cloud import BLOCK, cloud_template, pack_template, sample_surface
+from icf_jax.world.cloud import cloud_template, default_block, pack_template, sample_surface
 from icf_jax.world.downsample import default_voxel, voxel_downsample
 from icf_jax.world.obstacles import Motion, Obstacle
 from icf_jax.world.scene import World, with_fixed_cloud
@@ -46,7 +46,7 @@ OBSTACLES = [
 
 def world_with_points(n: int) -> World:
     """A world whose cloud has exactly n valid points (a random subset of a dense sampling,
-    packed into the blocks of a template: up to BLOCK - 1 padding slots per obstacle)."""
+    packed into the blocks of a template: up to a block less one of padding slots per obstacle)."""
     for spacing in np.geomspace(0.1, 0.002, 80):
         samples = [sample_surface(ob, spacing) for ob in OBSTACLES]
         if sum(len(p) for p, _ in samples) >= n:
@@ -57,7 +57,8 @@ def world_with_points(n: int) -> World:
     pts = np.concatenate([p @ r.T for (p, _), r in zip(samples, rot, strict=True)])[keep]
     nrm = np.concatenate([q @ r.T for (_, q), r in zip(samples, rot, strict=True)])[keep]
     groups = [ids[keep] == i for i in range(len(OBSTACLES))]
-    capacity = BLOCK * sum(-(-int(g.sum()) // BLOCK) for g in groups)
+    block = default_block()
+    capacity = block * sum(-(-int(g.sum()) // block) for g in groups)
     template = pack_template([pts[g] for g in groups], [nrm[g] for g in groups], capacity)
     model = ij.panda()
     return World(

@@ -58,7 +58,8 @@ def scene_cloud(n: int) -> PointCloud:
         if int(tpl.valid.sum()) >= n:
             break
     cloud = cloud_at(tpl, ij.stack_obstacles(obs), 0.0)
-    keep = np.random.default_rng(0).permutation(int(tpl.valid.sum()))[:n]
+    valid = np.flatnonzero(np.asarray(tpl.valid))  # the template's valid slots (blocks padded)
+    keep = valid[np.random.default_rng(0).permutation(len(valid))[:n]]
     return PointCloud(
         points=cloud.points[keep],
         normals=cloud.normals[keep],
@@ -83,8 +84,8 @@ def shelf_cloud(n: int, seed: int = 0) -> PointCloud:
     """n raw points spread uniformly over the shelf's surfaces (at rest), exact normals."""
     tpl = cloud_template(SHELF, 0.004, capacity=400_000)
     full = cloud_at(tpl, ij.stack_obstacles(SHELF), 0.0)
-    total = int(tpl.valid.sum())
-    keep = np.random.default_rng(seed).choice(total, size=n, replace=n > total)
+    valid = np.flatnonzero(np.asarray(tpl.valid))  # the template's valid slots (blocks padded)
+    keep = valid[np.random.default_rng(seed).choice(len(valid), size=n, replace=n > len(valid))]
     return PointCloud(
         points=full.points[keep],
         normals=full.normals[keep],

@@ -183,10 +183,12 @@ def _evaluate(
     return final, trace, stats, terms
 
 
-def _host_params(params: ControlParams) -> tuple[np.ndarray, list[np.ndarray]]:
-    """``params``' field vectors and its other leaves (gains, references) as NumPy arrays."""
+def _host_params(params: ControlParams) -> tuple[np.ndarray, np.ndarray]:
+    """``params``' field vectors and its other leaves (gains, references) flattened into one
+    float64 vector (bools and integers exactly), both NumPy: a duplicate has equal vectors."""
     rest = jax.tree.leaves(params.replace(field=None))
-    return np.asarray(params.field), [np.asarray(x) for x in rest]
+    flat = [np.asarray(x, np.float64).ravel() for x in rest]
+    return np.asarray(params.field), np.concatenate(flat) if flat else np.zeros(0)
 
 
 class AgentPool:
@@ -200,7 +202,7 @@ class AgentPool:
         self.weights = weights or default_cost_weights(world.model.dtype)
         self.slots: list[Agent | None] = [None] * self.config.capacity
         # per slot: (its agent, that agent's parameters in NumPy); see _slot_params
-        self._host: dict[int, tuple[Agent, np.ndarray, list[np.ndarray]]] = {}
+        self._host: dict[int, tuple[Agent, np.ndarray, np.ndarray]] = {}
         self.best: int | None = None
         self.last: Evaluation | None = None
         self.fresh: set[int] = set()  # slots filled since the last evaluation
@@ -220,7 +222,7 @@ class AgentPool:
         agent = self.slots[slot]
         return agent is not None and agent.pinned
 
-    def _slot_params(self, slot: int) -> tuple[np.ndarray, list[np.ndarray]]:
+    def _slot_params(self, slot: int) -> tuple[np.ndarray, np.ndarray]:
         """The field vectors and the other parameters of slot ``slot``'s agent as NumPy, kept
         while that agent holds the slot (every admission compares a newcomer with all slots:
         converting them anew each time cost ~1 ms per admission under cProfile)."""
@@ -234,17 +236,20 @@ class AgentPool:
 
     def _is_duplicate(self, params: ControlParams, leaving: int | None = None) -> bool:
         """Same gains and field vectors within ``duplicate`` (max abs difference) as an agent
-        that stays (the agent of slot ``leaving``, which the newcomer replaces, does not)."""
+        that stays (the agent of slot ``leaving``, which the newcomer replaces, does not): one
+        comparison against all slots at once (slot by slot it was ~0.4 ms per admission, a
+        quarter of a CFP cycle's host time)."""
+        others = [i for i, a in enumerate(self.slots) if a is not None and i != leaving]
+        if not others:
+            return False
         field, gains = _host_params(params)  # agents' parameters are NumPy already (Agent)
-        for i, a in enumerate(self.slots):
-            if i == leaving or a is None:
-                continue
-            other_field, other = self._slot_params(i)
-            if np.max(np.abs(other_field - field)) >= self.config.duplicate:
-                continue
-            if all(np.array_equal(x, y) for x, y in zip(gains, other, strict=True)):
-                return True
-        return False
+        kept = [self._slot_params(i) for i in others]
+        fields = np.stack([f for f, _ in kept])
+        near = np.max(np.abs(fields - field).reshape(len(kept), -1), axis=1) < self.config.duplicate
+        if not near.any():
+            return False
+        same = np.stack([g for (_, g), n in zip(kept, near, strict=True) if n]) == gains
+        return bool(np.any(np.all(same, axis=1)))
 
     def add(self, agent: Agent) -> int | None:
         """Admit ``agent`` (free slot, else replace a worse agent); its slot or None."""
