@@ -22,6 +22,8 @@ import numpy as np
 import icf_jax as ij
 from icf_jax.agents.rollout import initial_state
 from icf_jax.bench.report import device_description
+from icf_jax.planners.cfp import CFPPlanner
+from icf_jax.planners.icf import ICFPlanner
 from icf_jax.planners.registry import make_planner
 from icf_jax.runtime import configure_low_latency
 from icf_jax.world.scene import build_world
@@ -38,7 +40,7 @@ def main() -> None:
     sc = ij.load_scenario(args.scenario)
     world = build_world(sc)
     planner = make_planner(args.method, world, sc, seed=0)
-    if not hasattr(planner, "pool"):
+    if not isinstance(planner, CFPPlanner | ICFPlanner):
         raise SystemExit(f"{args.method} has no agent cycle; use cfp or an icf-* method")
     state = initial_state(world.model, sc.q_start)
     t0 = time.perf_counter()
@@ -67,10 +69,10 @@ def main() -> None:
     print(f"device: {device_description()}")
     planner.close()
     print(
-        f"{args.method} {args.scenario}: start + {args.warm} cycles (compilation) {first:.1f} s; cycle median "
-        f"{1e3 * np.median(times):.1f} ms (p90 {1e3 * np.percentile(times, 90):.1f}), agents made "
-        f"on encounters {1e3 * np.median(spawn_times):.1f} ms; created {pool.created}, evicted "
-        f"{pool.evicted}, selected {decision.info.get('best_label')}"
+        f"{args.method} {args.scenario}: start + {args.warm} cycles (compilation) {first:.1f} s; "
+        f"cycle median {1e3 * np.median(times):.1f} ms (p90 {1e3 * np.percentile(times, 90):.1f}), "
+        f"agents made on encounters {1e3 * np.median(spawn_times):.1f} ms; created {pool.created}, "
+        f"evicted {pool.evicted}, selected {decision.info.get('best_label')}"
     )
 
 

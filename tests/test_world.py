@@ -328,10 +328,12 @@ def test_cloud_capacity_rounds_up_to_few_sizes_with_bounded_padding():
     from icf_jax.world.scene import cloud_capacity
 
     sizes = {cloud_capacity(n) for n in range(1, 20_000)}
-    assert len(sizes) == 14  # 256 ... 24,576: two sizes per octave
-    for n in range(256, 20_000, 7):
+    assert len(sizes) == 18  # 64 ... 24,576: two sizes per octave
+    for n in range(64, 20_000, 7):
         c = cloud_capacity(n)
-        assert n <= c <= 1.5 * n and c % 128 == 0
+        assert n <= c <= 1.5 * n and c % 32 == 0
+        big = cloud_capacity(n, 128)  # a GPU's blocks: multiples of 128, at most 2x
+        assert n <= big <= max(2 * n, 128) and big % 128 == 0
 
 
 def test_built_world_templates_fit_their_blocks():

@@ -242,12 +242,13 @@ class AgentPool:
         others = [i for i, a in enumerate(self.slots) if a is not None and i != leaving]
         if not others:
             return False
-        field, gains = _host_params(params)  # agents' parameters are NumPy already (Agent)
         kept = [self._slot_params(i) for i in others]
         fields = np.stack([f for f, _ in kept])
+        field = np.asarray(params.field)  # agents' parameters are NumPy already (Agent)
         near = np.max(np.abs(fields - field).reshape(len(kept), -1), axis=1) < self.config.duplicate
-        if not near.any():
+        if not near.any():  # the usual case: the gains need not be compared
             return False
+        gains = _host_params(params)[1]
         same = np.stack([g for (_, g), n in zip(kept, near, strict=True) if n]) == gains
         return bool(np.any(np.all(same, axis=1)))
 

@@ -311,7 +311,7 @@ class ICFPlanner:
         if not self.references:
             return
         latest = max(self.references)
-        paths: dict[int, jax.Array] = {}
+        paths: dict[int, np.ndarray] = {}
         for i, agent in enumerate(self.pool.slots):
             if agent is None or float(agent.params.track) <= 0.5:
                 continue
@@ -478,7 +478,7 @@ class _Reference:
         self.index = 0
         self.dtype = model.dtype
 
-    def anchored(self, q: np.ndarray) -> jax.Array:
+    def anchored(self, q: np.ndarray) -> np.ndarray:
         """REF_WAYPOINTS samples from the one closest to ``q`` (searched from a little behind
         the progress so far, so a robot that falls back is caught up), padded with the plan's
         last configuration."""
@@ -488,7 +488,7 @@ class _Reference:
         self.index = near
         window = ref[near : near + REF_WAYPOINTS]
         pad = np.repeat(ref[-1:], REF_WAYPOINTS - len(window), axis=0)
-        return jnp.asarray(np.concatenate([window, pad]), self.dtype)
+        return np.asarray(np.concatenate([window, pad]), self.dtype)  # host: agents keep NumPy
 
 
 def _derive(params: ControlParams, scale: dict[str, float], absolute: dict[str, float]):

@@ -50,13 +50,13 @@ def scene_cloud(world: World, t: Float[Array, ""]) -> PointCloud:
     return cloud_at(world.template, world.obstacles, t)
 
 
-def cloud_capacity(slots: int) -> int:
-    """The capacity for a template of ``slots`` slots: the next of 256, 384, 512, 768, 1024,
-    1536, ... (powers of two and 1.5 times them): few distinct shapes across scenes (each one a
-    compilation), at most a third of the slots padding (every slot costs the agents' force
-    loop the same, valid or not)."""
-    size = 256
-    while size < slots:
+def cloud_capacity(slots: int, block: int = 1) -> int:
+    """The capacity for a template of ``slots`` slots in blocks of ``block``: the next of 64,
+    96, 128, 192, 256, 384, ... (powers of two and 1.5 times them) that is a multiple of the
+    block: few distinct shapes across scenes (each one a compilation), at most a third of the
+    slots padding (every slot costs the agents' force loop the same, valid or not)."""
+    size = 64
+    while size < slots or size % block:
         size = size * 3 // 2 if size & (size - 1) == 0 else size * 4 // 3
     return size
 
@@ -85,7 +85,7 @@ def build_world(
     block = default_block()
     if capacity is None:
         slots = sum(-(-len(sample_surface(ob, spacing)[0]) // block) for ob in scenario.obstacles)
-        capacity = cloud_capacity(block * slots)
+        capacity = cloud_capacity(block * slots, block)
     template = cloud_template(scenario.obstacles, spacing, capacity, model.dtype, block)
     obstacles = stack_obstacles(scenario.obstacles)
     world = World(
