@@ -181,10 +181,16 @@ def cp_forces(
     rep = _scale(_perp(_scale(d_hat, -1.0), dd_hat), w_rep)
     fb = _scale(d_hat, -w_fb)
     # One pass over the points for all nine components and the count (_sums.sums_last).
-    total = jnp.stack(sums_last((*cf, *rep, *fb, maskf)), axis=-1)
+    return _mean_forces(cloud, x[0], (*cf, *rep, *fb, maskf))
+
+
+def _mean_forces(cloud: PointCloud, x0: Float[Array, " 3"], terms: tuple[Array, ...]) -> CPForces:
+    """CPForces from the ten per-point terms (cf, repulsive and fallback components, then the
+    mask) summed over their last axis in one pass: each force is the mean over the points used."""
+    total = jnp.stack(sums_last(terms), axis=-1)
     count = total[..., 9]
     mean = total[..., :9] / jnp.maximum(count, 1.0)[..., None]
-    closest, index = _closest(cloud, x[0])
+    closest, index = _closest(cloud, x0)
     return CPForces(
         cf=mean[..., 0:3],
         repulsive=mean[..., 3:6],
@@ -225,10 +231,7 @@ def _cp_forces_rigid(
 
     p, n = blocks(cloud.points), blocks(cloud.normals)
     x0, x1, x2 = _rows(x)
-    d = _sub(p, (x0[:, None, None], x1[:, None, None], x2[:, None, None]))  # (k, nb, m)
-    sq = _dot(d, d)
-    inv = jnp.where(sq > EPS * EPS, jax.lax.rsqrt(jnp.maximum(sq, EPS * EPS)), 0.0)
-    dist = sq * inv
+    d, inv, dist = _offsets(p, (x0[:, None, None], x1[:, None, None], x2[:, None, None]))
     mask = cloud.valid.reshape(nb, m) & (_dot(n, d) < 0.0) & (dist <= d_range)
     maskf = mask.astype(x.dtype)
     w_cf = maskf * k_cf * jnp.minimum(inv, 1.0 / MIN_DISTANCE)
@@ -242,18 +245,7 @@ def _cp_forces_rigid(
     fade = jnp.minimum(1.0, speed / jnp.maximum(v_ref, EPS))
     cf = _scale(_perp(_cross(s_n, _rows(field)), dd_hat), fade)
     rep = _scale(_perp(_scale(toward, -1.0), dd_hat), fade)
-    total = jnp.stack(sums_last((*cf, *rep, *toward, sums[6])), axis=-1)  # over the blocks
-    count = total[..., 9]
-    mean = total[..., :9] / jnp.maximum(count, 1.0)[..., None]
-    closest, index = _closest(cloud, x[0])
-    return CPForces(
-        cf=mean[..., 0:3],
-        repulsive=mean[..., 3:6],
-        fallback=-mean[..., 6:9],
-        active=count,
-        closest_distance=closest,
-        closest_index=index,
-    )
+    return _mean_forces(cloud, x[0], (*cf, *rep, *_scale(toward, -1.0), sums[6]))  # over blocks
 
 
 def _cp_forces_still(
@@ -398,11 +390,16 @@ def velocity_field_vectors(
 def _distances(cloud: PointCloud, x: Float[Array, "k 3"]) -> tuple[Vec, Vec, Array, Array]:
     """Normals n, offsets d = x_o - x, 1/|d| (0 at 0) and |d| of every (control point, point),
     as component rows."""
-    p, n = _rows(cloud.points), _rows(cloud.normals)
-    d = _sub(p, _rows(x, column=True))
+    d, inv, dist = _offsets(_rows(cloud.points), _rows(x, column=True))
+    return _rows(cloud.normals), d, inv, dist
+
+
+def _offsets(p: Vec, x: Vec) -> tuple[Vec, Array, Array]:
+    """d = p - x (broadcast components), 1/|d| (0 at 0) and |d|."""
+    d = _sub(p, x)
     sq = _dot(d, d)
     inv = jnp.where(sq > EPS * EPS, jax.lax.rsqrt(jnp.maximum(sq, EPS * EPS)), 0.0)
-    return n, d, inv, sq * inv
+    return d, inv, sq * inv
 
 
 def _closest(cloud: PointCloud, x0: Float[Array, " 3"]) -> tuple[Array, Array]:
