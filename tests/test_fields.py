@@ -441,13 +441,14 @@ def test_rigid_path_matches_numpy(seed):
         cloud, jnp.asarray(xs), jnp.asarray(xds), jnp.asarray(per_obstacle[:, ids[::block]]),
         K_CF, D_RANGE, ALPHA, BETA, V_REF,
     )  # fmt: skip
+    host = jax.tree.map(np.asarray, cloud)  # the transcriptions index points one by one
     for k in range(4):
-        assert len(np_active(cloud, xs[k])) > 3
+        assert len(np_active(host, xs[k])) > 3
         b = per_obstacle[k, ids]
-        assert_close(got.cf[k], np_cf(cloud, xs[k], xds[k], b), 1e-9)
-        assert_close(got.repulsive[k], np_repulsive(cloud, xs[k], xds[k]), 1e-9)
-        assert_close(got.fallback[k], np_fallback(cloud, xs[k]), 1e-9)
-        assert int(got.active[k]) == len(np_active(cloud, xs[k]))
+        assert_close(got.cf[k], np_cf(host, xs[k], xds[k], b), 1e-9)
+        assert_close(got.repulsive[k], np_repulsive(host, xs[k], xds[k]), 1e-9)
+        assert_close(got.fallback[k], np_fallback(host, xs[k]), 1e-9)
+        assert int(got.active[k]) == len(np_active(host, xs[k]))
     valid = np.asarray(cloud.valid)
     dist = np.where(valid, np.linalg.norm(np.asarray(cloud.points) - xs[0], axis=1), np.inf)
     assert_close(got.closest_distance, dist.min(), 1e-12)
