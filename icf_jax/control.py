@@ -242,15 +242,22 @@ def damped_pinv(
 
     J J^T + (lambda^2 + 1e-9) I is symmetric positive definite, so the inverse is two
     triangular solves on its Cholesky factor."""
-    return damped_inverse(jac, lambda_0, m_0)[0]
+    return damped_inverse(jac, lambda_0, m_0).pinv
+
+
+class DampedInverse(PyTree):
+    """J^+ = J^T (J J^T + c I)^-1 and det(J J^T + c I), c = lambda^2 + 1e-9 the damping."""
+
+    pinv: Float[Array, "n m"]
+    det: Float[Array, ""]
 
 
 def damped_inverse(
     jac: Float[Array, "m n"], lambda_0: Float[Array, ""], m_0: Float[Array, ""]
-) -> tuple[Float[Array, "n m"], Float[Array, ""]]:
-    """:func:`damped_pinv` J^T (J J^T + c I)^-1 and det(J J^T + c I), c = lambda^2 + 1e-9 its
-    damping (lambda from the manipulability below ``m_0``): the determinant is the squared
-    product of the Cholesky factor's diagonal, for :func:`manipulability_gradient`."""
+) -> DampedInverse:
+    """:func:`damped_pinv` and the damped determinant (lambda from the manipulability below
+    ``m_0``): the determinant is the squared product of the Cholesky factor's diagonal, for
+    :func:`manipulability_gradient`."""
     jjt = jac @ jac.T
     manip_sq = jnp.maximum(_det(jjt), 0.0)  # m^2, no sqrt: finite gradient at 0
     lam2 = jnp.where(manip_sq < m_0**2, lambda_0**2 * (1.0 - manip_sq / m_0**2), 0.0)
@@ -262,7 +269,7 @@ def damped_inverse(
         chol, half, left_side=True, lower=True, transpose_a=True
     ).T
     root = reduce(operator.mul, (chol[i, i] for i in range(jac.shape[0])))
-    return pinv, root * root
+    return DampedInverse(pinv=pinv, det=root * root)
 
 
 def joint_limit_acceleration(
@@ -311,14 +318,10 @@ def _scale_into(qd: Float[Array, " n"], dq_max: Float[Array, " n"]) -> Float[Arr
 
 
 def manipulability_gradient(
-    model: RobotModel,
-    kin: Kinematics,
-    jac_ee: Float[Array, "6 n"],
-    pinv: Float[Array, "n 6"],
-    det_damped: Float[Array, ""],
+    model: RobotModel, kin: Kinematics, jac_ee: Float[Array, "6 n"], inverse: DampedInverse
 ) -> Float[Array, " n"]:
-    """d det(J J^T + c I) / dq of the end-effector Jacobian J at the damping c of ``pinv``
-    (held fixed; :func:`damped_inverse` gives ``pinv`` and ``det_damped``): away from
+    """d det(J J^T + c I) / dq of the end-effector Jacobian J at the damping c of ``inverse``
+    (held fixed; :func:`damped_inverse` of J): away from
     singular poses c = 1e-9 and this is the gradient of det(J J^T) = m^2; near them the
     gradient of the damped determinant, finite everywhere.
 
@@ -347,23 +350,19 @@ def manipulability_gradient(
     cross_ang = jnp.cross(w[:, None, :], ang[None, :, :])
     d_lin = jnp.where(up[..., None], cross_lin, jnp.swapaxes(cross_lin, 0, 1))  # [i, j]
     d_ang = jnp.where(up[..., None], cross_ang, 0.0)  # off-chain entries: w and J are 0
-    g = 2.0 * det_damped * pinv.T  # (6, n)
+    g = 2.0 * inverse.det * inverse.pinv.T  # (6, n)
     return jnp.einsum("aj,ija->i", g[:3], d_lin) + jnp.einsum("aj,ija->i", g[3:], d_ang)
 
 
 def nullspace_manipulability(
-    model: RobotModel,
-    kin: Kinematics,
-    jac_ee: Float[Array, "6 n"],
-    pinv: Float[Array, "n 6"],
-    det_damped: Float[Array, ""],
+    model: RobotModel, kin: Kinematics, jac_ee: Float[Array, "6 n"], inverse: DampedInverse
 ) -> Float[Array, " n"]:
     """Unit-gain nullspace acceleration toward higher manipulability: the gradient of
     det(J J^T + c I) (:func:`manipulability_gradient`; finite at singularities, unlike that of
     m) projected on the nullspace of the end-effector Jacobian, so the end-effector motion is
     unchanged to first order."""
-    grad = manipulability_gradient(model, kin, jac_ee, pinv, det_damped)
-    return grad - pinv @ (jac_ee @ grad)  # (I - J^# J) grad, with J^# = damped_pinv
+    grad = manipulability_gradient(model, kin, jac_ee, inverse)
+    return grad - inverse.pinv @ (jac_ee @ grad)  # (I - J^# J) grad, J^# the damped pinv
 
 
 def nullspace_posture(
@@ -516,13 +515,12 @@ def control_command(
     f_ee = f_ee.at[3:].multiply(jnp.where(follow, 0.0, 1.0))
 
     # once, for the command and both nullspaces
-    pinv, det_damped = damped_inverse(jac.ee, p.lambda_0, p.m_0)
+    inverse = damped_inverse(jac.ee, p.lambda_0, p.m_0)
+    pinv = inverse.pinv
     qdd_jla = joint_limit_acceleration(q, model.q_lower, model.q_upper, p.k_jla, p.jla_margin)
     qdd_jla = qdd_jla + jax.lax.cond(
         p.k_ns > 0,
-        lambda: (p.k_ns * nullspace_manipulability(model, kin, jac.ee, pinv, det_damped)).astype(
-            q.dtype
-        ),
+        lambda: (p.k_ns * nullspace_manipulability(model, kin, jac.ee, inverse)).astype(q.dtype),
         lambda: jnp.zeros_like(q),
     )
     qdd_jla = qdd_jla + jax.lax.cond(

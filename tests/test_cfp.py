@@ -112,8 +112,8 @@ def test_nullspace_term_keeps_end_effector_and_raises_manipulability(static1):
     for _ in range(5):
         q = jnp.asarray(rng.uniform(model.q_lower * 0.8, model.q_upper * 0.8))
         jac = jacobians(model, forward_kinematics(model, q)).ee
-        pinv, det_damped = damped_inverse(jac, jnp.float64(0.1), jnp.float64(0.01))
-        qdd = nullspace_manipulability(model, forward_kinematics(model, q), jac, pinv, det_damped)
+        inverse = damped_inverse(jac, jnp.float64(0.1), jnp.float64(0.01))
+        qdd = nullspace_manipulability(model, forward_kinematics(model, q), jac, inverse)
         assert float(jnp.linalg.norm(jac @ qdd)) < 1e-6 * max(1.0, float(jnp.linalg.norm(qdd)))
 
         def m2(q):
@@ -437,8 +437,7 @@ def test_manipulability_gradient_matches_autodiff(robot):
     for q in map(jnp.asarray, poses):
         kin = forward_kinematics(model, q)
         jac = jacobians(model, kin).ee
-        pinv, det_damped = damped_inverse(jac, lambda_0, m_0)
-        got = manipulability_gradient(model, kin, jac, pinv, det_damped)
+        got = manipulability_gradient(model, kin, jac, damped_inverse(jac, lambda_0, m_0))
         c = damping(jac)
         want = jax.grad(lambda q, c=c: jnp.linalg.det(jac_at(q) @ jac_at(q).T + c * EYE6))(q)
         scale = max(float(jnp.max(jnp.abs(want))), 1e-12)

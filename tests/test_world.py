@@ -325,7 +325,7 @@ def test_obstacle_padding_changes_no_field_vector_or_command():
 
 
 def test_cloud_capacity_rounds_up_to_few_sizes_with_bounded_padding():
-    from icf_jax.world.scene import cloud_capacity
+    from icf_jax.world.cloud import cloud_capacity
 
     sizes = {cloud_capacity(n) for n in range(1, 20_000)}
     assert len(sizes) == 18  # 64 ... 24,576: two sizes per octave

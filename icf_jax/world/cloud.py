@@ -73,6 +73,17 @@ def default_block() -> int:
     return BLOCK if jax.default_backend() == "cpu" else GPU_BLOCK
 
 
+def cloud_capacity(slots: int, block: int = 1) -> int:
+    """The capacity for a template of ``slots`` slots in blocks of ``block``: the next of 64,
+    96, 128, 192, 256, 384, ... (powers of two and 1.5 times them) that is a multiple of the
+    block: few distinct shapes across scenes (each one a compilation), at most a third of the
+    slots padding (every slot costs the agents' force loop the same, valid or not)."""
+    size = 64
+    while size < slots or size % block:
+        size = size * 3 // 2 if size & (size - 1) == 0 else size * 4 // 3
+    return size
+
+
 class CloudTemplate(PyTree):
     """Surface samples of primitives, to be posed by :func:`cloud_at`: each point's offset from
     its obstacle's position and its outward normal, both in the world frame [m]; every obstacle
@@ -97,13 +108,13 @@ def sample_surface(ob: Obstacle, spacing: float) -> tuple[np.ndarray, np.ndarray
 def cloud_template(
     obstacles: Sequence[Obstacle],
     spacing: float,
-    capacity: int,
+    capacity: int | None = None,
     dtype: jnp.dtype | type = jnp.float32,
     block: int | None = None,
 ) -> CloudTemplate:
-    """Sample all obstacles into a template of ``capacity`` slots (error if they don't fit; each
-    obstacle takes its points rounded up to whole blocks of ``block`` slots, by default
-    :func:`default_block`)."""
+    """Sample all obstacles into a template of ``capacity`` slots (error if they don't fit;
+    None: :func:`cloud_capacity` of the slots needed); each obstacle takes its points rounded up
+    to whole blocks of ``block`` slots, by default :func:`default_block`."""
     samples = [sample_surface(ob, spacing) for ob in obstacles]
     return pack_template(
         [p @ ob.rot.T for ob, (p, _) in zip(obstacles, samples, strict=True)],
@@ -118,19 +129,22 @@ def cloud_template(
 def pack_template(
     offsets: Sequence[np.ndarray],
     normals: Sequence[np.ndarray],
-    capacity: int,
+    capacity: int | None = None,
     dtype: jnp.dtype | type = jnp.float32,
     names: Sequence[str] | None = None,
     block: int | None = None,
 ) -> CloudTemplate:
     """A template from each obstacle's points: world-frame offsets from its position and unit
     normals, (m_i, 3) arrays per obstacle (obstacle i is row i of the scene's ObstacleSet), in
-    blocks of ``block`` slots (default :func:`default_block`)."""
+    blocks of ``block`` slots (default :func:`default_block`) and ``capacity`` slots (default
+    :func:`cloud_capacity` of those needed)."""
     size = default_block() if block is None else int(block)
     if size < 1:
         raise ObstacleError(f"block size {block} must be a positive number of slots")
     blocks = [-(-len(p) // size) for p in offsets]
     total = size * sum(blocks)
+    if capacity is None:
+        capacity = cloud_capacity(total, size)
     if total > capacity or capacity % size:
         names = names or [f"#{i}" for i in range(len(offsets))]
         counts = {name: len(p) for name, p in zip(names, offsets, strict=True)}

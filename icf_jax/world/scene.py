@@ -14,14 +14,7 @@ from jaxtyping import Array, Float
 
 from .._pytree import PyTree
 from ..robot.model import RobotModel
-from .cloud import (
-    CloudTemplate,
-    PointCloud,
-    cloud_at,
-    cloud_template,
-    default_block,
-    sample_surface,
-)
+from .cloud import CloudTemplate, PointCloud, cloud_at, cloud_template
 from .distance_map import DistanceMap
 from .neighbours import CloudIndex, build_index, fitted, robot_grid
 from .primitives import ObstacleSet, stack_obstacles
@@ -50,17 +43,6 @@ def scene_cloud(world: World, t: Float[Array, ""]) -> PointCloud:
     return cloud_at(world.template, world.obstacles, t)
 
 
-def cloud_capacity(slots: int, block: int = 1) -> int:
-    """The capacity for a template of ``slots`` slots in blocks of ``block``: the next of 64,
-    96, 128, 192, 256, 384, ... (powers of two and 1.5 times them) that is a multiple of the
-    block: few distinct shapes across scenes (each one a compilation), at most a third of the
-    slots padding (every slot costs the agents' force loop the same, valid or not)."""
-    size = 64
-    while size < slots or size % block:
-        size = size * 3 // 2 if size & (size - 1) == 0 else size * 4 // 3
-    return size
-
-
 # A static scene whose cloud has more points than this is range-culled by default: below it the
 # all-points forces are as fast (measured in scripts/bench_control.py).
 CULL_MIN_POINTS = 2048
@@ -75,18 +57,15 @@ def build_world(
     """The jitted core's view of a scenario: model, cloud template, obstacle set, goal.
 
     ``spacing`` [m] is the surface sampling of the obstacles; the cloud capacity, unless given,
-    is the template's slots rounded up (:func:`cloud_capacity`) and the obstacle capacity a
+    is the template's slots rounded up (:func:`~icf_jax.world.cloud.cloud_capacity`) and the
+    obstacle capacity a
     block of rows (:func:`~icf_jax.world.primitives.obstacle_capacity`), so similar scenes
     share compilations. ``cull``: give the world a fixed cloud and its range-culling index (only for
     scenes whose obstacles are all static); by default when the scene is static and its cloud
     has more than ``CULL_MIN_POINTS`` points.
     """
     model = scenario.robot.model()
-    block = default_block()
-    if capacity is None:
-        slots = sum(-(-len(sample_surface(ob, spacing)[0]) // block) for ob in scenario.obstacles)
-        capacity = cloud_capacity(block * slots, block)
-    template = cloud_template(scenario.obstacles, spacing, capacity, model.dtype, block)
+    template = cloud_template(scenario.obstacles, spacing, capacity, model.dtype)
     obstacles = stack_obstacles(scenario.obstacles)
     world = World(
         model=model,
