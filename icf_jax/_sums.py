@@ -61,3 +61,23 @@ def sums_last(terms: Iterable[Array]) -> tuple[Array, ...]:
         for i, total_i in zip(members, _one_pass(tuple(arrays[i] for i in members)), strict=True):
             out[i] = total_i
     return tuple(a for a in out if a is not None)
+
+
+def matvec(a: Float[Array, "... m n"], x: Float[Array, " n"]) -> Float[Array, "... m"]:
+    """``a @ x`` over a short contracted axis as explicit multiply-adds: elementwise, so XLA
+    fuses it with its neighbours, where a matrix-vector ``dot`` of a few joints is a kernel of
+    its own (per agent batch, a batched dot)."""
+    return total(a[..., i] * x[..., i, None] for i in range(a.shape[-1]))
+
+
+def vecmat(x: Float[Array, "... m"], a: Float[Array, "... m n"]) -> Float[Array, " n"]:
+    """``x @ a`` (a transposed matrix times a vector, e.g. J^T f) as explicit multiply-adds
+    over all of ``x``'s axes (``a`` carries them first, then the output axis)."""
+    rows = a.reshape(-1, a.shape[-1])
+    weights = x.reshape(-1)
+    return total(rows[i] * weights[i] for i in range(rows.shape[0]))
+
+
+def gram(a: Float[Array, "m n"]) -> Float[Array, "m m"]:
+    """``a @ a.T`` as explicit multiply-adds over the short axis ``n``."""
+    return total(a[:, None, i] * a[None, :, i] for i in range(a.shape[-1]))

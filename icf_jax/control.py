@@ -39,7 +39,7 @@ import numpy as np
 from jaxtyping import Array, Float, Int
 
 from ._pytree import PyTree, static
-from ._sums import total
+from ._sums import gram, matvec, total, vecmat
 from .fields.circular import cp_forces, safe_norm
 from .fields.goal import k_vlc, priority_weight, rotational_vlc_force, vlc_force
 from .fields.potential import apf_force
@@ -218,21 +218,52 @@ def make_params(
     )
 
 
+def _pivots(
+    a: Float[Array, "m m"], shift: Array | float, floor: Array | float
+) -> tuple[list[list[Array]], list[Array], list[Array]]:
+    """Cholesky factorisation of the small symmetric ``a + shift I`` unrolled into elementwise
+    operations, so that it fuses into its neighbours (LAPACK's ``potrf`` is a kernel of its own
+    and, for a batch of agents, one call per matrix). Returns the factor's entries below the
+    diagonal as rows (``low[i][k]``, k < i, of L D^-1/2 with D the pivots), the pivots (each
+    Schur complement's diagonal, at least ``floor``: positive semi-definite input rounded to a
+    negative pivot gets ``floor``) and their reciprocal square roots (0 for a zero pivot), so
+    that a + shift I = L L^T with L[i][i] = sqrt(pivot_i)."""
+    size = a.shape[-1]
+    low: list[list[Array]] = [[] for _ in range(size)]
+    pivots: list[Array] = []
+    inv: list[Array] = []
+    for j in range(size):
+        s = a[j, j] + shift
+        for k in range(j):
+            s = s - low[j][k] * low[j][k]
+        s = jnp.maximum(s, floor)
+        r = jnp.where(s > 0, jax.lax.rsqrt(jnp.where(s > 0, s, 1.0)), 0.0)
+        pivots.append(s)
+        inv.append(r)
+        for i in range(j + 1, size):
+            e = a[i, j]
+            for k in range(j):
+                e = e - low[i][k] * low[j][k]
+            low[i].append(e * r)
+    return low, pivots, inv
+
+
 @jax.custom_jvp
-def _det(a: Float[Array, "m m"]) -> Float[Array, ""]:
-    """det(a) from one LU factorisation (product of U's diagonal, sign from the pivots), with
-    JAX's tangent rule (``jnp.linalg.det``'s, finite at singular matrices). The primal is
-    explicit products: ``jnp.linalg.det`` adds five reduction kernels to every command."""
-    lu, pivots, _ = jax.lax.linalg.lu(a)
-    size = a.shape[0]
-    swaps = total((pivots[i] != i).astype(jnp.int32) for i in range(size))
-    product = reduce(operator.mul, (lu[i, i] for i in range(size)))
-    return jnp.where(swaps % 2 == 1, -product, product)
+def _gram_det(a: Float[Array, "m m"]) -> Float[Array, ""]:
+    """det(a) of a symmetric positive semi-definite ``a`` (e.g. J J^T): the product of its
+    Cholesky pivots (0 once one is not positive), with JAX's tangent rule (``jnp.linalg.det``'s,
+    finite at singular matrices; an LU only where a gradient is taken)."""
+    return reduce(operator.mul, _pivots(a, 0.0, 0.0)[1])
 
 
-@_det.defjvp
-def _det_jvp(primals: tuple[Array], tangents: tuple[Array]) -> tuple[Array, Array]:
-    return jax.jvp(jnp.linalg.det, primals, tangents)
+@_gram_det.defjvp
+def _gram_det_jvp(primals: tuple[Array], tangents: tuple[Array]) -> tuple[Array, Array]:
+    return _gram_det(*primals), jax.jvp(jnp.linalg.det, primals, tangents)[1]
+
+
+def manipulability(jac: Float[Array, "m n"]) -> Float[Array, ""]:
+    """Yoshikawa's manipulability sqrt(det(J J^T)) of a Jacobian (0 at singular poses)."""
+    return jnp.sqrt(jnp.maximum(_gram_det(gram(jac)), 0.0))
 
 
 def damped_pinv(
@@ -256,20 +287,36 @@ def damped_inverse(
     jac: Float[Array, "m n"], lambda_0: Float[Array, ""], m_0: Float[Array, ""]
 ) -> DampedInverse:
     """:func:`damped_pinv` and the damped determinant (lambda from the manipulability below
-    ``m_0``): the determinant is the squared product of the Cholesky factor's diagonal, for
-    :func:`manipulability_gradient`."""
-    jjt = jac @ jac.T
-    manip_sq = jnp.maximum(_det(jjt), 0.0)  # m^2, no sqrt: finite gradient at 0
+    ``m_0``): the determinant is the product of the Cholesky pivots, for
+    :func:`manipulability_gradient`.
+
+    Factorisation and solves are unrolled elementwise operations (:func:`_pivots`), about 400
+    multiply-adds that XLA fuses into few kernels: LAPACK's LU (for the determinant), Cholesky
+    and two triangular solves had cost four kernels per command and, for a batch, one call per
+    agent each (docs/benchmarks.md). A pivot is kept at no less than the float epsilon times
+    the mean of the diagonal, so that the inverse stays finite where rounding leaves a pivot
+    zero or negative (an exact singularity with ``lambda_0 = 0``)."""
+    size = jac.shape[0]
+    jjt = gram(jac)
+    manip_sq = jnp.maximum(_gram_det(jjt), 0.0)  # m^2, no sqrt: finite gradient at 0
     lam2 = jnp.where(manip_sq < m_0**2, lambda_0**2 * (1.0 - manip_sq / m_0**2), 0.0)
-    eye = jnp.eye(jac.shape[0], dtype=jac.dtype)
-    chol = jax.lax.linalg.cholesky(jjt + (lam2 + 1e-9) * eye, symmetrize_input=False)
-    half = jax.lax.linalg.triangular_solve(chol, jac, left_side=True, lower=True)  # L^-1 J
-    # J^T (L L^T)^-1 = (L^-T L^-1 J)^T
-    pinv = jax.lax.linalg.triangular_solve(
-        chol, half, left_side=True, lower=True, transpose_a=True
-    ).T
-    root = reduce(operator.mul, (chol[i, i] for i in range(jac.shape[0])))
-    return DampedInverse(pinv=pinv, det=root * root)
+    trace = total(jjt[i, i] for i in range(size))
+    floor = jnp.finfo(jac.dtype).eps * trace / size
+    low, pivots, inv = _pivots(jjt, lam2 + 1e-9, floor)
+    # J^T (L L^T)^-1 = (L^-T L^-1 J)^T, row by row of J
+    half: list[Array] = []
+    for i in range(size):
+        v = jac[i]
+        for k in range(i):
+            v = v - low[i][k] * half[k]
+        half.append(v * inv[i])
+    rows: list[Array] = [half[0]] * size
+    for i in reversed(range(size)):
+        v = half[i]
+        for k in range(i + 1, size):
+            v = v - low[k][i] * rows[k]
+        rows[i] = v * inv[i]
+    return DampedInverse(pinv=jnp.stack(rows, axis=-1), det=reduce(operator.mul, pivots))
 
 
 def joint_limit_acceleration(
@@ -351,7 +398,10 @@ def manipulability_gradient(
     d_lin = jnp.where(up[..., None], cross_lin, jnp.swapaxes(cross_lin, 0, 1))  # [i, j]
     d_ang = jnp.where(up[..., None], cross_ang, 0.0)  # off-chain entries: w and J are 0
     g = 2.0 * inverse.det * inverse.pinv.T  # (6, n)
-    return jnp.einsum("aj,ija->i", g[:3], d_lin) + jnp.einsum("aj,ija->i", g[3:], d_ang)
+    n = jac_ee.shape[1]  # sum over j, a of g[a, j] dJ[a, j]/dq_i, as explicit multiply-adds
+    return total(
+        d_lin[:, j, a] * g[a, j] + d_ang[:, j, a] * g[3 + a, j] for j in range(n) for a in range(3)
+    )
 
 
 def nullspace_manipulability(
@@ -362,7 +412,7 @@ def nullspace_manipulability(
     m) projected on the nullspace of the end-effector Jacobian, so the end-effector motion is
     unchanged to first order."""
     grad = manipulability_gradient(model, kin, jac_ee, inverse)
-    return grad - inverse.pinv @ (jac_ee @ grad)  # (I - J^# J) grad, J^# the damped pinv
+    return grad - matvec(inverse.pinv, matvec(jac_ee, grad))  # (I - J^# J) grad, J^# damped
 
 
 def nullspace_posture(
@@ -374,7 +424,7 @@ def nullspace_posture(
     """Unit-gain nullspace acceleration toward the joint posture ``q_posture`` (e.g. the end of a
     global plan), which resolves the arm's redundancy without moving the end effector."""
     e = q_posture - q
-    return e - pinv @ (jac_ee @ e)
+    return e - matvec(pinv, matvec(jac_ee, e))
 
 
 def joint_command(
@@ -390,9 +440,9 @@ def joint_command(
 ) -> Float[Array, " n"]:
     """qd_cmd before limits; ``qdd_extra`` holds the joint-limit (and any nullspace) term and
     ``pinv`` is :func:`damped_pinv` of ``jac_ee`` (computed once per command)."""
-    qd_d = pinv @ twist_ee
-    qdd_ee = pinv @ f_ee
-    qdd_cp = jnp.einsum("kin,ki->n", jac_cp, f_cp)
+    qd_d = matvec(pinv, twist_ee)
+    qdd_ee = matvec(pinv, f_ee)
+    qdd_cp = vecmat(f_cp, jac_cp)
     return qd_d + (qdd_ee + qdd_cp + qdd_extra) * dt
 
 
@@ -442,9 +492,9 @@ def control_command(
     dq = jnp.clip(dq, -bound, bound)
     kin = forward_kinematics(model, q)
     jac = jacobians(model, kin)
-    twist = jac.ee @ dq
+    twist = matvec(jac.ee, dq)
     xd_ee, omega = twist[:3], twist[3:]
-    xd_cp = jnp.einsum("kin,n->ki", jac.cp, dq)
+    xd_cp = matvec(jac.cp, dq)
     goal_dir = goal_pos - kin.ee_pos
     num_obstacles = p.field.shape[1]
 
@@ -533,10 +583,10 @@ def control_command(
     qd = joint_command(q, jac.ee, jac.cp, twist, f_ee, f_cp, qdd_jla, p.dt, pinv)
     # following, the joints keep their whole velocity (a joint-space double integrator), not
     # only its task-space part J+ J dq: else the PD would act on the nullspace at first order
-    qd = qd + jnp.where(follow, dq - pinv @ twist, 0.0)
+    qd = qd + jnp.where(follow, dq - matvec(pinv, twist), 0.0)
     # velocity-level following: the reference's velocity, a proportional correction and the
     # avoidance forces (the plan lies within the joint range: no joint-limit spring)
-    avoid = pinv @ f_ee + jnp.einsum("kin,ki->n", jac.cp, f_cp)
+    avoid = matvec(pinv, f_ee) + vecmat(f_cp, jac.cp)
     qd_v = p.dq_ref + p.k_track_v * (p.q_posture - q) + avoid * p.dt
     qd = jnp.where(follow & (p.k_track_v > 0), qd_v, qd)
     qd = limit_command(qd, q, model.dq_max, model.q_lower, model.q_upper, p.dt)

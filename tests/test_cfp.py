@@ -412,7 +412,7 @@ def test_manipulability_gradient_matches_autodiff(robot):
     and away from them, where it is the gradient of det(J J^T)."""
     import mujoco
 
-    from icf_jax.control import _det, manipulability_gradient
+    from icf_jax.control import _gram_det, manipulability_gradient
 
     if robot == "tree":
         mj = mujoco.MjModel.from_xml_string(TREE_ARM)
@@ -426,7 +426,7 @@ def test_manipulability_gradient_matches_autodiff(robot):
         return jacobians(model, forward_kinematics(model, q)).ee
 
     def damping(j):  # damped_inverse's rule
-        m2 = jnp.maximum(_det(j @ j.T), 0.0)
+        m2 = jnp.maximum(_gram_det(j @ j.T), 0.0)
         return jnp.where(m2 < m_0**2, lambda_0**2 * (1 - m2 / m_0**2), 0.0) + 1e-9
 
     rng = np.random.default_rng(0)

@@ -13,7 +13,7 @@ from conftest import assert_close, run_icf
 
 import icf_jax as ij
 from icf_jax.control import (
-    _det,
+    _gram_det,
     control_command,
     damped_pinv,
     joint_command,
@@ -52,13 +52,24 @@ def test_damped_pinv_matches_numpy_damped_formula_near_singularities():
         assert_close(damped_pinv(jnp.asarray(jac), lambda_0, m_0), ref, 1e-6)
 
 
-def test_det_matches_numpy_and_keeps_jax_tangent_rule():
+def test_gram_det_matches_numpy_and_keeps_jax_tangent_rule():
+    """The unrolled Cholesky's determinant of symmetric positive semi-definite matrices (the
+    only kind it is given: J J^T) against NumPy's, and JAX's tangent rule, finite at singular
+    ones; a rank-deficient Gram matrix gives 0, never a negative or NaN determinant."""
     rng = np.random.default_rng(3)
-    for a in [rng.normal(size=(6, 6)), rng.normal(size=(6, 6))[[1, 0, 2, 3, 5, 4]], np.eye(6)]:
-        assert_close(_det(jnp.asarray(a)), np.linalg.det(a), 1e-9)
-        assert_close(jax.grad(_det)(jnp.asarray(a)), jax.grad(jnp.linalg.det)(jnp.asarray(a)), 1e-9)
+    for _ in range(3):
+        a = rng.normal(size=(6, 7))
+        m = a @ a.T
+        assert_close(_gram_det(jnp.asarray(m)), np.linalg.det(m), 1e-9)
+        grad = jax.grad(_gram_det)(jnp.asarray(m))
+        assert_close(grad, jax.grad(jnp.linalg.det)(jnp.asarray(m)), 1e-9)
+    assert_close(_gram_det(jnp.eye(6, dtype=jnp.float64)), 1.0, 1e-12)
     singular = np.diag([1.0, 1.0, 1.0, 1.0, 1.0, 0.0])
-    assert np.all(np.isfinite(np.asarray(jax.grad(_det)(jnp.asarray(singular)))))
+    assert np.all(np.isfinite(np.asarray(jax.grad(_gram_det)(jnp.asarray(singular)))))
+    low_rank = rng.normal(size=(6, 4))
+    for dtype in (jnp.float64, jnp.float32):
+        det = float(_gram_det(jnp.asarray(low_rank @ low_rank.T, dtype)))
+        assert det >= 0.0 and abs(det) < 1e-5
 
 
 def _rodrigues(w: np.ndarray) -> np.ndarray:

@@ -14,7 +14,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from .._pytree import PyTree
-from ..control import ControlParams
+from ..control import ControlParams, manipulability
 from ..robot.kinematics import forward_kinematics, jacobians
 from ..world.distance_map import map_distance
 from ..world.obstacles import MOTIONS
@@ -53,19 +53,20 @@ class AgentTrace(PyTree):
     manipulability: Float[Array, " t"]  # sqrt(det(J J^T)) of the end-effector Jacobian
 
 
-def _record(state: RobotState, world: World) -> AgentTrace:
+def _record(
+    state: RobotState, positions: Float[Array, "num_obstacles 3"], world: World
+) -> AgentTrace:
+    """The trace of one state; ``positions``: the obstacles' at ``state.t``."""
     model = world.model
     kin = forward_kinematics(model, state.q)
     jac = jacobians(model, kin).ee
-    positions, _ = obstacle_states(world.obstacles, state.t)
     if world.distance is None:
         sdf = scene_signed_distance(world.obstacles, positions, kin.sphere_pos)
-        clearance = jnp.min(sdf - model.sphere_radius[:, None])
+        clearance = jnp.min(sdf.T - model.sphere_radius[None, :])
     else:  # a sensor's map: what the cameras saw, not the primitives
         d = map_distance(world.distance, kin.sphere_pos, state.t)
         clearance = jnp.min(d - model.sphere_radius)
     points = jnp.concatenate([kin.ee_pos[None], kin.cp_pos])
-    manip = jnp.sqrt(jnp.maximum(jnp.linalg.det(jac @ jac.T), 0.0))
     return AgentTrace(
         q=state.q,
         ee_pos=kin.ee_pos,
@@ -73,7 +74,7 @@ def _record(state: RobotState, world: World) -> AgentTrace:
         cp_pos=kin.cp_pos,
         cp_distance=scene_signed_distance(world.obstacles, positions, points),
         clearance=clearance,
-        manipulability=manip,
+        manipulability=manipulability(jac),
     )
 
 
@@ -85,17 +86,25 @@ def predict(
     The loop carries only the state; the trace (kinematics, exact clearance, manipulability) is
     computed afterwards for all steps at once, one batched pass instead of small per-step
     kernels (measured on a MotionBenchMaker shelf, 18 agents x 40 steps on 2 CPU cores: the
-    per-step record took about half of the batch's time). ``unroll`` steps per loop iteration
+    per-step record took about half of the batch's time). The loop also writes out the
+    obstacles' positions at each step: computed in the record's pass, XLA fused the motion
+    model (all four kinds, selected) into every (sphere, obstacle) distance and evaluated it
+    again for each (docs/benchmarks.md). ``unroll`` steps per loop iteration
     (``lax.scan``'s unroll): on a GPU, where every loop iteration costs kernel launches and a
     loop-condition check, a larger value trades compile time for run time."""
 
+    def where(s: RobotState) -> Array:
+        return obstacle_states(world.obstacles, s.t)[0]
+
     def body(s, _):
         s = step(params, s, world)
-        return s, s
+        return s, (s, where(s))
 
-    final, states = jax.lax.scan(body, state, None, length=num_steps, unroll=unroll)
-    states = jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), state, states)
-    return final, jax.vmap(_record, in_axes=(0, None))(states, world)
+    final, visited = jax.lax.scan(body, state, None, length=num_steps, unroll=unroll)
+    states, positions = jax.tree.map(
+        lambda a, b: jnp.concatenate([a[None], b]), (state, where(state)), visited
+    )
+    return final, jax.vmap(_record, in_axes=(0, 0, None))(states, positions, world)
 
 
 def predict_batch(
