@@ -453,3 +453,31 @@ def test_rigid_path_matches_numpy(seed):
     dist = np.where(valid, np.linalg.norm(np.asarray(cloud.points) - xs[0], axis=1), np.inf)
     assert_close(got.closest_distance, dist.min(), 1e-12)
     assert int(got.closest_index) == int(np.argmin(dist))
+
+
+@pytest.mark.parametrize("n", [48, 50, 16])
+def test_closest_point_search_is_the_first_nearest_valid_slot(n):
+    """The two-level search (chunks of CHUNK slots, then a slot within the nearest chunk) gives
+    brute force's answer: the first index at the least distance, over valid slots only, ties
+    across chunks and a nearer invalid slot included; no valid slot gives inf (any index)."""
+    from icf_jax.fields.circular import _closest
+
+    rng = np.random.default_rng(n)
+    pts = rng.uniform(-1.0, 1.0, size=(n, 3))
+    valid = rng.uniform(size=n) > 0.2
+    x0 = np.array([0.25, -0.5, 0.75])  # binary fractions: the tie below is exact
+    pts[n - 3] = x0 + [0.0, 0.0, 0.125]  # the nearest valid slot, tied with an earlier one
+    pts[n // 3] = x0 + [0.125, 0.0, 0.0]
+    valid[[n // 3, n - 3]] = True
+    pts[n // 2] = x0  # nearer still, but masked out
+    valid[n // 2] = False
+    cloud = PointCloud(
+        points=jnp.asarray(pts), normals=jnp.asarray(pts), velocities=jnp.zeros((n, 3)),
+        obstacle_id=jnp.zeros(n, jnp.int32), valid=jnp.asarray(valid),
+    )  # fmt: skip
+    dist, index = _closest(cloud, jnp.asarray(x0))
+    brute = np.where(valid, np.linalg.norm(pts - x0, axis=1), np.inf)
+    assert int(index) == int(np.argmin(brute)) == n // 3
+    assert_close(dist, brute.min(), 1e-12)
+    empty = cloud.replace(valid=jnp.zeros(n, bool))
+    assert np.isinf(float(_closest(empty, jnp.asarray(x0))[0]))

@@ -32,6 +32,8 @@ into their x, y, z components so that XLA fuses the per-point arithmetic into fe
 
 from __future__ import annotations
 
+from functools import reduce
+
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
@@ -41,6 +43,7 @@ from .._sums import sum_last, sums_last
 from ..world.cloud import PointCloud
 
 EPS = 1e-9
+CHUNK = 16  # slots per chunk of the closest-point search (:func:`_closest`)
 MIN_DISTANCE = 1e-3  # m; 1/|d| is evaluated at no less than this
 
 Vec = tuple[Array, Array, Array]
@@ -405,15 +408,35 @@ def _offsets(p: Vec, x: Vec) -> tuple[Vec, Array, Array]:
 def _closest(cloud: PointCloud, x0: Float[Array, " 3"]) -> tuple[Array, Array]:
     """The first control point's closest valid point (a per-control-point cloud: its row 0):
     the distance (inf if none) and the first index at it. Computed apart from the per-pair
-    loop (squared distances of one control point; the index is a second plain min: two
-    vectorised reductions instead of argmin's scalar (value, index) loop): sharing the pair
-    loop's distances made XLA write them out, (agents, k, n) floats per step, for this one
-    consumer (docs/benchmarks.md, "Rigid clouds")."""
+    loop (sharing its distances made XLA write them out, (agents, k, n) floats per step, for
+    this one consumer; docs/benchmarks.md, "Rigid clouds"), in two levels where the cloud
+    divides into chunks of :data:`CHUNK` slots: each chunk's minimum as elementwise minima
+    over its slots (one fused pass, vectorised over the chunks), the first chunk at the least
+    of them, and the first slot at it within that chunk. A search over all slots at once wrote
+    the masked distances and the candidate indices out, (agents, n) each per step, and reduced
+    them in scalar loops: about a tenth of an agent step on 2 CPU cores (docs/benchmarks.md)."""
     points = cloud.points if cloud.points.ndim == 2 else cloud.points[0]
     valid = cloud.valid if cloud.valid.ndim == 1 else cloud.valid[0]
-    d = _sub(_rows(points), _split(x0))
-    masked = jnp.where(valid, _dot(d, d), jnp.inf)
-    closest_sq = jnp.min(masked)
-    index = jnp.arange(masked.shape[0], dtype=jnp.int32)
-    first = jnp.min(jnp.where(masked == closest_sq, index, masked.shape[0] - 1))
-    return _sqrt0(closest_sq), first
+    n = points.shape[0]
+    chunk = CHUNK if n % CHUNK == 0 and n > CHUNK else 1
+
+    def masked_sq(p: Array, ok: Array) -> Array:
+        d = _sub(_rows(p), _split(x0))
+        return jnp.where(ok, _dot(d, d), jnp.inf)
+
+    def first_at(values: Array, least: Array) -> Array:
+        index = jnp.arange(values.shape[0], dtype=jnp.int32)
+        return jnp.min(jnp.where(values == least, index, values.shape[0] - 1))
+
+    if chunk == 1:
+        masked = masked_sq(points, valid)
+        closest_sq = jnp.min(masked)
+        return _sqrt0(closest_sq), first_at(masked, closest_sq)
+    sq = masked_sq(points, valid).reshape(n // chunk, chunk)
+    per_chunk = reduce(jnp.minimum, (sq[:, i] for i in range(chunk)))
+    closest_sq = jnp.min(per_chunk)
+    c = first_at(per_chunk, closest_sq)
+    start = c * chunk
+    rows = jax.lax.dynamic_slice_in_dim(points, start, chunk)
+    ok = jax.lax.dynamic_slice_in_dim(valid, start, chunk)
+    return _sqrt0(closest_sq), start + first_at(masked_sq(rows, ok), closest_sq)
