@@ -40,7 +40,7 @@ from jaxtyping import Array, Float, Int
 
 from ._pytree import PyTree, static
 from ._sums import gram, matvec, total, vecmat
-from .fields.circular import cp_forces, safe_norm
+from .fields.circular import cp_forces, cp_forces_rigid, safe_norm
 from .fields.goal import k_vlc, priority_weight, rotational_vlc_force, vlc_force
 from .fields.potential import apf_force
 from .robot.kinematics import Kinematics, forward_kinematics, jacobians
@@ -277,10 +277,12 @@ def damped_pinv(
 
 
 class DampedInverse(PyTree):
-    """J^+ = J^T (J J^T + c I)^-1 and det(J J^T + c I), c = lambda^2 + 1e-9 the damping."""
+    """J^+ = J^T (J J^T + c I)^-1 and det(J J^T + c I), c = lambda^2 + 1e-9 the damping; and
+    the undamped det(J J^T) = m^2 that chose c."""
 
     pinv: Float[Array, "n m"]
     det: Float[Array, ""]
+    gram_det: Float[Array, ""]
 
 
 def damped_inverse(
@@ -316,7 +318,9 @@ def damped_inverse(
         for k in range(i + 1, size):
             v = v - low[k][i] * rows[k]
         rows[i] = v * inv[i]
-    return DampedInverse(pinv=jnp.stack(rows, axis=-1), det=reduce(operator.mul, pivots))
+    return DampedInverse(
+        pinv=jnp.stack(rows, axis=-1), det=reduce(operator.mul, pivots), gram_det=manip_sq
+    )
 
 
 def joint_limit_acceleration(
@@ -457,6 +461,8 @@ class Command(PyTree):
     f_cp: Float[Array, "k 3"]
     k_vlc: Float[Array, ""]
     closest: Float[Array, ""]  # distance from the end effector to the closest cloud point [m]
+    sphere_pos: Float[Array, "num_spheres 3"]  # the collision spheres' centres at q [m]
+    manipulability: Float[Array, ""]  # sqrt(det(J J^T)) of the end-effector Jacobian at q
     # range-culled candidates that did not fit the neighbour budget, summed over the control
     # points (0 without culling, and whenever no list overflowed)
     overflow: Int[Array, ""]
@@ -524,13 +530,16 @@ def control_command(
         closest_cloud = local.replace(
             points=local.points[0], velocities=local.velocities[0], valid=local.valid[0]
         )
-    else:
-        # one field vector per block of a posed template (the rigid path), else per point
-        ids = cloud.obstacle_id[:: cloud.block] if cloud.block > 1 else cloud.obstacle_id
-        field = None if p.method == "cf" else p.field[:, ids]
-        forces = cp_forces(
-            cloud, points, velocities, field, p.k_cf, p.d_range, p.alpha, p.beta, p.v_min, goal_dir
+    elif p.method != "cf" and cloud.block > 1:  # a posed template: the rigid path
+        forces = cp_forces_rigid(
+            cloud, points, velocities, p.field, p.k_cf, p.d_range, p.alpha, p.beta, p.v_min
         )
+    else:  # one field vector per point (cf: the velocity heuristic's)
+        field = None if p.method == "cf" else p.field[:, cloud.obstacle_id]
+        forces = cp_forces(
+            cloud, points, velocities, field, p.k_cf, p.d_range, p.alpha, p.beta, p.v_min,
+            goal_dir,
+        )  # fmt: skip
     if not culled:
         closest_cloud = cloud
     if p.method == "apf":  # per control point: its candidates, or the whole cloud
@@ -599,5 +608,7 @@ def control_command(
         f_cp=f_cp,
         k_vlc=kv,
         closest=d_min,
+        sphere_pos=kin.sphere_pos,
+        manipulability=jnp.sqrt(inverse.gram_det),
         overflow=overflow,
     )

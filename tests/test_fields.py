@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from icf_jax.fields.circular import (
     cf_force,
     cp_forces,
+    cp_forces_rigid,
     fallback_force,
     repulsive_cf_force,
     velocity_field_vectors,
@@ -413,7 +414,7 @@ def test_still_path_matches_numpy(seed):
 @pytest.mark.parametrize("seed", range(3))
 def test_rigid_path_matches_numpy(seed):
     """A posed template (blocks of one obstacle each, one velocity per block): the rigid kernel
-    with one field vector per block against the NumPy transcription with those vectors on every
+    with one field vector per obstacle against the NumPy transcription with those vectors on every
     point, and its closest point against a brute-force search."""
     from icf_jax.world.cloud import cloud_at, cloud_template
     from icf_jax.world.obstacles import Motion, Obstacle
@@ -437,8 +438,8 @@ def test_rigid_path_matches_numpy(seed):
     xds = rng.normal(scale=0.2, size=(4, 3))
     xds[1] = np.asarray(cloud.velocities)[0] + 0.01  # relative speed below v_ref: the fade
     per_obstacle = rng.normal(size=(4, 4, 3))
-    got = cp_forces(
-        cloud, jnp.asarray(xs), jnp.asarray(xds), jnp.asarray(per_obstacle[:, ids[::block]]),
+    got = cp_forces_rigid(
+        cloud, jnp.asarray(xs), jnp.asarray(xds), jnp.asarray(per_obstacle),
         K_CF, D_RANGE, ALPHA, BETA, V_REF,
     )  # fmt: skip
     host = jax.tree.map(np.asarray, cloud)  # the transcriptions index points one by one

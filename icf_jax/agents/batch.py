@@ -14,13 +14,13 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from .._pytree import PyTree
-from ..control import ControlParams, manipulability
+from ..control import Command, ControlParams, manipulability
 from ..robot.kinematics import forward_kinematics, jacobians
 from ..world.distance_map import map_distance
 from ..world.obstacles import MOTIONS
 from ..world.primitives import ObstacleSet, obstacle_states, scene_signed_distance
 from ..world.scene import World
-from .rollout import RobotState, step
+from .rollout import RobotState, step_with_command
 
 
 def snapshot_world(world: World, t: Float[Array, ""]) -> World:
@@ -53,28 +53,61 @@ class AgentTrace(PyTree):
     manipulability: Float[Array, " t"]  # sqrt(det(J J^T)) of the end-effector Jacobian
 
 
-def _record(
-    state: RobotState, positions: Float[Array, "num_obstacles 3"], world: World
-) -> AgentTrace:
-    """The trace of one state; ``positions``: the obstacles' at ``state.t``."""
+class _Visit(PyTree):
+    """What the loop keeps of each state it commands from: the kinematics its command
+    computed anyway, and the obstacles' positions at its time."""
+
+    q: Float[Array, " n"]
+    t: Float[Array, ""]
+    ee_pos: Float[Array, " 3"]
+    ee_rot: Float[Array, "3 3"]
+    cp_pos: Float[Array, "k 3"]
+    sphere_pos: Float[Array, "num_spheres 3"]
+    manipulability: Float[Array, ""]
+    positions: Float[Array, "num_obstacles 3"]
+
+
+def _visit(state: RobotState, world: World, cmd: Command | None = None) -> _Visit:
+    """The visit of ``state``: from its command's kinematics, or (``cmd`` None: the final
+    state, which commands nothing) from its own."""
     model = world.model
-    kin = forward_kinematics(model, state.q)
-    jac = jacobians(model, kin).ee
+    if cmd is None:
+        kin = forward_kinematics(model, state.q)
+        ee_pos, ee_rot, cp_pos, spheres = kin.ee_pos, kin.ee_rot, kin.cp_pos, kin.sphere_pos
+        manip = manipulability(jacobians(model, kin).ee)
+    else:
+        ee_pos, ee_rot, cp_pos, spheres = cmd.ee_pos, cmd.ee_rot, cmd.cp_pos, cmd.sphere_pos
+        manip = cmd.manipulability
+    return _Visit(
+        q=state.q,
+        t=state.t,
+        ee_pos=ee_pos,
+        ee_rot=ee_rot,
+        cp_pos=cp_pos,
+        sphere_pos=spheres,
+        manipulability=manip,
+        positions=obstacle_states(world.obstacles, state.t)[0],
+    )
+
+
+def _record(v: _Visit, world: World) -> AgentTrace:
+    """The trace entry of one visit: its kinematics and the exact distances."""
+    model = world.model
     if world.distance is None:
-        sdf = scene_signed_distance(world.obstacles, positions, kin.sphere_pos)
+        sdf = scene_signed_distance(world.obstacles, v.positions, v.sphere_pos)
         clearance = jnp.min(sdf.T - model.sphere_radius[None, :])
     else:  # a sensor's map: what the cameras saw, not the primitives
-        d = map_distance(world.distance, kin.sphere_pos, state.t)
+        d = map_distance(world.distance, v.sphere_pos, v.t)
         clearance = jnp.min(d - model.sphere_radius)
-    points = jnp.concatenate([kin.ee_pos[None], kin.cp_pos])
+    points = jnp.concatenate([v.ee_pos[None], v.cp_pos])
     return AgentTrace(
-        q=state.q,
-        ee_pos=kin.ee_pos,
-        ee_rot=kin.ee_rot,
-        cp_pos=kin.cp_pos,
-        cp_distance=scene_signed_distance(world.obstacles, positions, points),
+        q=v.q,
+        ee_pos=v.ee_pos,
+        ee_rot=v.ee_rot,
+        cp_pos=v.cp_pos,
+        cp_distance=scene_signed_distance(world.obstacles, v.positions, points),
         clearance=clearance,
-        manipulability=manipulability(jac),
+        manipulability=v.manipulability,
     )
 
 
@@ -83,28 +116,26 @@ def predict(
 ) -> tuple[RobotState, AgentTrace]:
     """Roll one agent out for ``num_steps`` steps; the trace includes the start state.
 
-    The loop carries only the state; the trace (kinematics, exact clearance, manipulability) is
-    computed afterwards for all steps at once, one batched pass instead of small per-step
-    kernels (measured on a MotionBenchMaker shelf, 18 agents x 40 steps on 2 CPU cores: the
-    per-step record took about half of the batch's time). The loop also writes out the
-    obstacles' positions at each step: computed in the record's pass, XLA fused the motion
-    model (all four kinds, selected) into every (sphere, obstacle) distance and evaluated it
-    again for each (docs/benchmarks.md). ``unroll`` steps per loop iteration
-    (``lax.scan``'s unroll): on a GPU, where every loop iteration costs kernel launches and a
-    loop-condition check, a larger value trades compile time for run time."""
-
-    def where(s: RobotState) -> Array:
-        return obstacle_states(world.obstacles, s.t)[0]
+    The loop keeps, of each state, the kinematics that its command computed (``_Visit``: end
+    effector, control points, sphere centres, manipulability) and the obstacles' positions;
+    the exact distances (clearance, control points to obstacles) are computed afterwards for
+    all steps at once, one batched pass instead of small per-step kernels (measured on a
+    MotionBenchMaker shelf, 18 agents x 40 steps on 2 CPU cores: the per-step record took
+    about half of the batch's time). Only the final state gets kinematics of its own. A
+    second forward-kinematics pass over all states in the record had cost as much as ~15% of
+    a batch (its 4x4 products evaluating each joint's cosine again per multiply-add), and
+    positions computed there had XLA evaluate the motion model (all four kinds, selected)
+    again for every (sphere, obstacle) pair (docs/benchmarks.md). ``unroll`` steps per loop
+    iteration (``lax.scan``'s unroll): on a GPU, where every loop iteration costs kernel
+    launches and a loop-condition check, a larger value trades compile time for run time."""
 
     def body(s, _):
-        s = step(params, s, world)
-        return s, (s, where(s))
+        new, cmd = step_with_command(params, s, world)
+        return new, _visit(s, world, cmd)
 
     final, visited = jax.lax.scan(body, state, None, length=num_steps, unroll=unroll)
-    states, positions = jax.tree.map(
-        lambda a, b: jnp.concatenate([a[None], b]), (state, where(state)), visited
-    )
-    return final, jax.vmap(_record, in_axes=(0, 0, None))(states, positions, world)
+    visits = jax.tree.map(lambda a, b: jnp.concatenate([a, b[None]]), visited, _visit(final, world))
+    return final, jax.vmap(_record, in_axes=(0, None))(visits, world)
 
 
 def predict_batch(

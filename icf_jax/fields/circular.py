@@ -149,18 +149,10 @@ def cp_forces(
 
     The cloud is either shared by all control points (arrays (n, ...)) or one per control point
     (arrays (k, m, ...), e.g. the range-culled candidates of ``world.neighbours.gather_cloud``);
-    ``closest_index`` indexes the cloud, or row 0 of a per-point cloud. For a blocked cloud
-    (``cloud.block``: a posed template) ``field`` may instead hold one vector per block,
-    (k, n // block, 3), e.g. ``B[:, cloud.obstacle_id[::block]]``: the rigid path
-    (:func:`_cp_forces_rigid`).
+    ``closest_index`` indexes the cloud, or row 0 of a per-point cloud. A posed template
+    (``cloud.block`` > 1) with field vectors per obstacle has its own, faster path:
+    :func:`cp_forces_rigid`.
     """
-    if (
-        cloud.block > 1
-        and field is not None
-        and current is None
-        and field.shape[-2] == cloud.capacity // cloud.block
-    ):
-        return _cp_forces_rigid(cloud, x, xd, field, k_cf, d_range, alpha, beta, v_ref)
     if cloud.still:
         return _cp_forces_still(
             cloud, x, xd, field, k_cf, d_range, alpha, beta, v_ref, goal_dir, current
@@ -204,29 +196,37 @@ def _mean_forces(cloud: PointCloud, x0: Float[Array, " 3"], terms: tuple[Array, 
     )
 
 
-def _cp_forces_rigid(
+@jax.jit
+def cp_forces_rigid(
     cloud: PointCloud,
     x: Float[Array, "k 3"],
     xd: Float[Array, "k 3"],
-    field: Float[Array, "k nb 3"],
+    field: Float[Array, "k num_obstacles 3"],
     k_cf: Array,
     d_range: Array,
     alpha: Array,
     beta: Array,
     v_ref: Array,
 ) -> CPForces:
-    """:func:`cp_forces` for a blocked cloud with one field vector per block: every point of a
-    block shares its obstacle's velocity and field vector b, so dd_hat, the fade and b leave the
-    sums over the block's points,
+    """:func:`cp_forces` for a posed template (``cloud.block`` > 1: every block of slots
+    belongs to one obstacle and moves with it) and one field vector per (control point,
+    obstacle), ``field[k, o]`` (e.g. ``ControlParams.field``).
+
+    Every point of an obstacle shares its velocity and field vector b, so dd_hat, the fade and
+    b leave the sums over its points,
 
         sum_i w_i perp(n_i x b, dd_hat) = perp((sum_i w_i n_i) x b, dd_hat),
-        sum_i a_i perp(-d_hat_i, dd_hat) = perp(-sum_i a_i d_hat_i, dd_hat),
+        sum_i a_i perp(-d_hat_i, dd_hat) = perp(-sum_i a_i d_hat_i, dd_hat):
 
-    and per (control point, point) only distances, masks, weights and 7 sums remain (no field
-    vector or relative velocity per pair); the rest is evaluated per (control point, block).
-    Equal to the general path up to rounding (tested)."""
+    per (control point, point) only distances, masks, weights and 7 sums remain, summed per
+    block in the pair loop, then per obstacle over its blocks (a masked sum over the few
+    blocks); the rest is evaluated once per (control point, obstacle). Equal to the general
+    path up to rounding (tested). Evaluating the rest per block instead, with the field
+    vectors gathered per block, had cost ~5% of an agent step on 2 CPU cores
+    (docs/benchmarks.md)."""
     m = cloud.block
     nb = cloud.capacity // m
+    num_obstacles = field.shape[-2]
 
     def blocks(a: Array) -> Vec:  # (n, 3) -> components (nb, m)
         c = _rows(a)
@@ -240,15 +240,24 @@ def _cp_forces_rigid(
     w_cf = maskf * k_cf * jnp.minimum(inv, 1.0 / MIN_DISTANCE)
     w_d = maskf * logistic(dist, alpha, beta) * inv  # a_i / |d_i|: sum w_d d = sum a d_hat
     sums = sums_last((*_scale(n, w_cf), *_scale(d, w_d), maskf))  # per (control point, block)
-    s_n: Vec = (sums[0], sums[1], sums[2])
-    toward: Vec = (sums[3], sums[4], sums[5])
-    v = _rows(cloud.velocities[::m])  # (nb,) components: one velocity per block
-    rel = _sub(v, _rows(xd, column=True))  # dd = xd_o - xd, (k, nb)
+    # per obstacle: its blocks' sums (blocks of an obstacle lie anywhere; padding adds zeros)
+    owner = cloud.obstacle_id[::m]  # (nb,)
+    member = owner[None, :] == jnp.arange(num_obstacles, dtype=owner.dtype)[:, None]
+    per_obstacle = jnp.sum(
+        jnp.where(member, jnp.stack(sums, axis=-2)[..., None, :], 0.0), axis=-1
+    )  # (k, 7, num_obstacles)
+    s_n: Vec = (per_obstacle[:, 0], per_obstacle[:, 1], per_obstacle[:, 2])
+    toward: Vec = (per_obstacle[:, 3], per_obstacle[:, 4], per_obstacle[:, 5])
+    # each obstacle's velocity: that of its first block (one without blocks sums to zero)
+    first = jnp.min(jnp.where(member, jnp.arange(nb, dtype=jnp.int32), nb - 1), axis=-1)
+    v = _rows(cloud.velocities[first * m])  # (num_obstacles,) components
+    rel = _sub(v, _rows(xd, column=True))  # dd = xd_o - xd, (k, num_obstacles)
     dd_hat, speed = _unit(rel)
     fade = jnp.minimum(1.0, speed / jnp.maximum(v_ref, EPS))
     cf = _scale(_perp(_cross(s_n, _rows(field)), dd_hat), fade)
     rep = _scale(_perp(_scale(toward, -1.0), dd_hat), fade)
-    return _mean_forces(cloud, x[0], (*cf, *rep, *_scale(toward, -1.0), sums[6]))  # over blocks
+    terms = (*cf, *rep, *_scale(toward, -1.0), per_obstacle[:, 6])
+    return _mean_forces(cloud, x[0], terms)  # summed over the obstacles
 
 
 def _cp_forces_still(
@@ -412,7 +421,7 @@ def _closest(cloud: PointCloud, x0: Float[Array, " 3"]) -> tuple[Array, Array]:
     this one consumer; docs/benchmarks.md, "Rigid clouds"), in two levels where the cloud
     divides into chunks of :data:`CHUNK` slots: each chunk's minimum as elementwise minima
     over its slots (one fused pass, vectorised over the chunks), the first chunk at the least
-    of them, and the first slot at it within that chunk. A search over all slots at once wrote
+    of them, and the first slot at the least distance within that chunk. A search over all slots at once wrote
     the masked distances and the candidate indices out, (agents, n) each per step, and reduced
     them in scalar loops: about a tenth of an agent step on 2 CPU cores (docs/benchmarks.md)."""
     points = cloud.points if cloud.points.ndim == 2 else cloud.points[0]
@@ -439,4 +448,8 @@ def _closest(cloud: PointCloud, x0: Float[Array, " 3"]) -> tuple[Array, Array]:
     start = c * chunk
     rows = jax.lax.dynamic_slice_in_dim(points, start, chunk)
     ok = jax.lax.dynamic_slice_in_dim(valid, start, chunk)
-    return _sqrt0(closest_sq), start + first_at(masked_sq(rows, ok), closest_sq)
+    # the slot at the chunk's least distance as computed again here: XLA may round this
+    # second evaluation differently (other fusion, other contractions), so it is compared
+    # with its own minimum, never with the first pass's
+    again = masked_sq(rows, ok)
+    return _sqrt0(closest_sq), start + first_at(again, jnp.min(again))
