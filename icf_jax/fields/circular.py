@@ -219,14 +219,12 @@ def cp_forces_rigid(
         sum_i a_i perp(-d_hat_i, dd_hat) = perp(-sum_i a_i d_hat_i, dd_hat):
 
     per (control point, point) only distances, masks, weights and 7 sums remain, summed per
-    block in the pair loop, then per obstacle over its blocks (a masked sum over the few
-    blocks); the rest is evaluated once per (control point, obstacle). Equal to the general
-    path up to rounding (tested). Evaluating the rest per block instead, with the field
-    vectors gathered per block, had cost ~5% of an agent step on 2 CPU cores
-    (docs/benchmarks.md)."""
+    block in the pair loop; the rest is evaluated once per (control point, block). Equal to
+    the general path up to rounding (tested). (Summing the blocks' sums per obstacle first, to
+    evaluate the rest per obstacle, made XLA write out a (control point, 7, obstacle, block)
+    array per agent step and cost more than it saved, measured on 2 CPU cores.)"""
     m = cloud.block
     nb = cloud.capacity // m
-    num_obstacles = field.shape[-2]
 
     def blocks(a: Array) -> Vec:  # (n, 3) -> components (nb, m)
         c = _rows(a)
@@ -240,24 +238,16 @@ def cp_forces_rigid(
     w_cf = maskf * k_cf * jnp.minimum(inv, 1.0 / MIN_DISTANCE)
     w_d = maskf * logistic(dist, alpha, beta) * inv  # a_i / |d_i|: sum w_d d = sum a d_hat
     sums = sums_last((*_scale(n, w_cf), *_scale(d, w_d), maskf))  # per (control point, block)
-    # per obstacle: its blocks' sums (blocks of an obstacle lie anywhere; padding adds zeros)
-    owner = cloud.obstacle_id[::m]  # (nb,)
-    member = owner[None, :] == jnp.arange(num_obstacles, dtype=owner.dtype)[:, None]
-    per_obstacle = jnp.sum(
-        jnp.where(member, jnp.stack(sums, axis=-2)[..., None, :], 0.0), axis=-1
-    )  # (k, 7, num_obstacles)
-    s_n: Vec = (per_obstacle[:, 0], per_obstacle[:, 1], per_obstacle[:, 2])
-    toward: Vec = (per_obstacle[:, 3], per_obstacle[:, 4], per_obstacle[:, 5])
-    # each obstacle's velocity: that of its first block (one without blocks sums to zero)
-    first = jnp.min(jnp.where(member, jnp.arange(nb, dtype=jnp.int32), nb - 1), axis=-1)
-    v = _rows(cloud.velocities[first * m])  # (num_obstacles,) components
-    rel = _sub(v, _rows(xd, column=True))  # dd = xd_o - xd, (k, num_obstacles)
+    s_n: Vec = (sums[0], sums[1], sums[2])
+    toward: Vec = (sums[3], sums[4], sums[5])
+    v = _rows(cloud.velocities[::m])  # (nb,) components: one velocity per block
+    rel = _sub(v, _rows(xd, column=True))  # dd = xd_o - xd, (k, nb)
     dd_hat, speed = _unit(rel)
     fade = jnp.minimum(1.0, speed / jnp.maximum(v_ref, EPS))
-    cf = _scale(_perp(_cross(s_n, _rows(field)), dd_hat), fade)
+    b = _rows(field[:, cloud.obstacle_id[::m]])  # each block's obstacle's field vector
+    cf = _scale(_perp(_cross(s_n, b), dd_hat), fade)
     rep = _scale(_perp(_scale(toward, -1.0), dd_hat), fade)
-    terms = (*cf, *rep, *_scale(toward, -1.0), per_obstacle[:, 6])
-    return _mean_forces(cloud, x[0], terms)  # summed over the obstacles
+    return _mean_forces(cloud, x[0], (*cf, *rep, *_scale(toward, -1.0), sums[6]))  # over blocks
 
 
 def _cp_forces_still(
@@ -421,9 +411,10 @@ def _closest(cloud: PointCloud, x0: Float[Array, " 3"]) -> tuple[Array, Array]:
     this one consumer; docs/benchmarks.md, "Rigid clouds"), in two levels where the cloud
     divides into chunks of :data:`CHUNK` slots: each chunk's minimum as elementwise minima
     over its slots (one fused pass, vectorised over the chunks), the first chunk at the least
-    of them, and the first slot at the least distance within that chunk. A search over all slots at once wrote
-    the masked distances and the candidate indices out, (agents, n) each per step, and reduced
-    them in scalar loops: about a tenth of an agent step on 2 CPU cores (docs/benchmarks.md)."""
+    of them, and the first slot at the least distance within that chunk. A search over all
+    slots at once wrote the masked distances and the candidate indices out, (agents, n) each
+    per step, and reduced them in scalar loops: about a tenth of an agent step on 2 CPU cores
+    (docs/benchmarks.md)."""
     points = cloud.points if cloud.points.ndim == 2 else cloud.points[0]
     valid = cloud.valid if cloud.valid.ndim == 1 else cloud.valid[0]
     n = points.shape[0]
