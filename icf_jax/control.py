@@ -293,9 +293,10 @@ def damped_inverse(
     :func:`manipulability_gradient`.
 
     Factorisation and solves are unrolled elementwise operations (:func:`_pivots`), about 400
-    multiply-adds that XLA fuses into few kernels: LAPACK's LU (for the determinant), Cholesky
-    and two triangular solves had cost four kernels per command and, for a batch, one call per
-    agent each (docs/benchmarks.md). A pivot is kept at no less than the float epsilon times
+    multiply-adds that XLA fuses into elementwise kernels (~30 on CPU), each over the whole
+    batch under ``vmap``: LAPACK's LU (for the determinant), Cholesky and two triangular solves
+    had been one call per agent each (64 agents: 1,074 -> 497 ns per Jacobian;
+    docs/benchmarks.md). A pivot is kept at no less than the float epsilon times
     the mean of the diagonal, so that the inverse stays finite where rounding leaves a pivot
     zero or negative (an exact singularity with ``lambda_0 = 0``)."""
     size = jac.shape[0]
