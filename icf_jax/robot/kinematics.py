@@ -9,9 +9,10 @@ Everything is jittable and vmappable; all outputs are in the world frame.
 
 Written for the latency of one control command on CPU, where every XLA kernel (and every
 non-scalar constant and reduction, each an allocation per call) costs about 0.2-0.3 us: the
-joint transforms are constants of the program, composed by elementwise 4x4 multiply-adds; no
-dot kernels. Those are full float32 on every backend (a traced model's matrix products use
-``Precision.HIGHEST``: the TF32 default of GPUs costs about 1e-3 m here).
+joint transforms are one small product over the joints (coefficients 1, cos, sin against their
+constant terms), composed by elementwise 4x4 multiply-adds. Those are full float32 on every
+backend (matrix products use ``Precision.HIGHEST``: the TF32 default of GPUs costs about 1e-3 m
+here).
 """
 
 from __future__ import annotations
@@ -125,7 +126,12 @@ def forward_kinematics(model: RobotModel, q: Float[ArrayLike, " num_joints"]) ->
     u = jnp.where(hinge, jnp.cos(angle), angle)
     v = jnp.where(hinge, jnp.sin(angle), 0.0)
     terms, fixed = (jnp.asarray(t, model.dtype) for t in _joint_terms(model))
-    local = terms[:, 0] + u[:, None, None] * terms[:, 1] + v[:, None, None] * terms[:, 2]
+    # One product over the joints: as elementwise A0 + u A1 + v A2, XLA fused each joint's
+    # cosine and sine into every 4x4 product that reads its transform and evaluated them again
+    # per multiply-add (820 poses: 0.98 -> 0.74 ms; 64 agents' kinematics and Jacobians per
+    # step 80 -> 62 us on 2 CPU cores; docs/benchmarks.md)
+    coef = jnp.stack([jnp.ones_like(u), u, v], axis=-1)  # (n, 3)
+    local = jnp.einsum("jk,jkrc->jrc", coef, terms, precision=_HIGHEST)
 
     frames: list[Array] = [jnp.eye(4, dtype=model.dtype)]  # world
     after_joint: list[Array] = [frames[0]] * model.num_joints
