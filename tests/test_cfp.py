@@ -95,6 +95,71 @@ def test_selection_hysteresis_admission_and_deviation(static1):
     assert pool.slots[1] is None and pool.slots[3] is not None
 
 
+def test_slot_table_follows_every_change_of_the_slots(static1):
+    """The stacked slot parameters (batch inputs, duplicate check) against the slots' agents
+    themselves, through admissions, replacements, removals, a cleared pool and a slot set by
+    hand; the duplicate check against a brute-force comparison with every agent that stays."""
+    _, world = static1
+    rng = np.random.default_rng(3)
+    pool = AgentPool(world, dataclasses.replace(SMALL, capacity=5))
+    base = make_params(world.model, world.obstacles.capacity, "cf-fixed")
+
+    def random_agent(label):
+        field = rng.choice([0.0, 0.5, 1.0], size=base.field.shape) + rng.normal(0, 0.05)
+        params = base.replace(field=jnp.asarray(field, base.field.dtype))
+        if rng.random() < 0.3:
+            params = params.replace(k_cf=jnp.asarray(rng.choice([1.0, 2.0]), base.k_cf.dtype))
+        return Agent(params, label, parent_cost=float(rng.uniform(0, 20)))
+
+    def brute_duplicate(params, leaving):
+        for i, a in enumerate(pool.slots):
+            if a is None or i == leaving:
+                continue
+            close = np.max(np.abs(np.asarray(a.params.field) - params.field)) < SMALL.duplicate
+            same = all(
+                np.array_equal(np.asarray(x), np.asarray(y))
+                for x, y in zip(
+                    jax.tree.leaves(a.params.replace(field=None)),
+                    jax.tree.leaves(params.replace(field=None)),
+                    strict=True,
+                )
+            )
+            if close and same:
+                return True
+        return False
+
+    for step in range(120):
+        action = rng.integers(6)
+        occupied = [i for i, a in enumerate(pool.slots) if a is not None]
+        if action <= 2:
+            agent = random_agent(f"a{step}")
+            leaving = int(rng.integers(5)) if occupied and rng.random() < 0.5 else None
+            assert pool._is_duplicate(agent.params, leaving) == brute_duplicate(
+                agent.params, leaving
+            )
+            pool.add(agent)
+            pool.last = _evaluation(rng.uniform(0, 20, 5))
+            pool.fresh.clear()
+        elif action == 3 and occupied:
+            pool.replace(int(rng.choice(occupied)), random_agent(f"r{step}"))
+        elif action == 4 and occupied:
+            pool.remove(int(rng.choice(occupied)))
+        elif action == 5:
+            if rng.random() < 0.1:
+                pool.clear()
+            else:  # by hand
+                pool.slots[int(rng.integers(5))] = random_agent(f"h{step}")
+        if any(a is not None for a in pool.slots):
+            pool._table.sync(pool.slots)
+            stacked = pool._table.params()
+            for i, a in enumerate(pool.slots):
+                if a is None:
+                    continue
+                row = jax.tree.map(lambda x, i=i: x[i], stacked)
+                for x, y in zip(jax.tree.leaves(row), jax.tree.leaves(a.params), strict=True):
+                    np.testing.assert_array_equal(x, np.asarray(y))
+
+
 def test_pool_config_rejects_bad_values():
     with pytest.raises(ValueError, match="capacity"):
         PoolConfig(capacity=0)

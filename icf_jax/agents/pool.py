@@ -186,9 +186,69 @@ def _evaluate(
 def _host_params(params: ControlParams) -> tuple[np.ndarray, np.ndarray]:
     """``params``' field vectors and its other leaves (gains, references) flattened into one
     float64 vector (bools and integers exactly), both NumPy: a duplicate has equal vectors."""
-    rest = jax.tree.leaves(params.replace(field=None))
-    flat = [np.asarray(x, np.float64).ravel() for x in rest]
-    return np.asarray(params.field), np.concatenate(flat) if flat else np.zeros(0)
+    field = params.field
+    flat = [np.asarray(x).ravel() for x in jax.tree.leaves(params) if x is not field]
+    # concatenate promotes bools, integers and float32 to a type holding them exactly
+    gains = np.concatenate(flat).astype(np.float64) if flat else np.zeros(0)
+    return np.asarray(field), gains
+
+
+class _SlotTable:
+    """Every slot's parameters stacked on the host, a row per slot, rewritten only where a slot
+    changed hands: the batch's inputs and the admissions' duplicate check read whole arrays
+    instead of stacking every agent's leaves anew (an ICF-PRM cycle on static1 makes ~17
+    admissions into 20 slots: a duplicate check took 0.21 ms, now 0.02-0.06; docs/benchmarks.md).
+    A slot's row holds the parameters of the agent whose ``params`` object it was written from
+    (``holder``); a free slot keeps the last parameters written there, or the first agent's
+    (its rollout is masked: any valid parameters do)."""
+
+    def __init__(self, capacity: int):
+        self.capacity = capacity
+        self.holder: list[ControlParams | None] = [None] * capacity
+        self.written = np.zeros(capacity, bool)
+        self.treedef: jax.tree_util.PyTreeDef | None = None
+        self.leaves: list[np.ndarray] = []
+        self.fields = np.zeros(0)  # (capacity, k, num_obstacles, 3)
+        self.gains = np.zeros(0)  # (capacity, g) float64: _host_params' second vector
+
+    def sync(self, slots: list[Agent | None]) -> None:
+        """Rewrite the rows whose slot changed since the last call."""
+        first = next((a.params for a in slots if a is not None), None)
+        if first is None:
+            return
+        for i, agent in enumerate(slots):
+            if agent is not None and self.holder[i] is not agent.params:
+                self._write(i, agent.params)
+                self.holder[i] = agent.params
+            elif agent is None:
+                self.holder[i] = None
+                if not self.written[i]:
+                    self._write(i, first)
+
+    def _write(self, row: int, params: ControlParams) -> None:
+        leaves, treedef = jax.tree.flatten(params)
+        if self.treedef is None or treedef != self.treedef:  # first, or other static fields
+            if self.treedef is not None and self.written.any():
+                raise ValueError(
+                    f"agents of one pool share their parameters' structure; got {treedef}, "
+                    f"expected {self.treedef}"
+                )
+            self.treedef = treedef
+            self.leaves = [
+                np.zeros((self.capacity, *np.shape(x)), np.asarray(x).dtype) for x in leaves
+            ]
+            field, gains = _host_params(params)
+            self.fields = np.zeros((self.capacity, *field.shape), field.dtype)
+            self.gains = np.zeros((self.capacity, gains.size))
+        for stacked, leaf in zip(self.leaves, leaves, strict=True):
+            stacked[row] = leaf
+        self.fields[row], self.gains[row] = _host_params(params)
+        self.written[row] = True
+
+    def params(self) -> ControlParams:
+        """The stacked parameters, a leading slot axis (copies: the batch may keep them)."""
+        assert self.treedef is not None
+        return jax.tree.unflatten(self.treedef, [x.copy() for x in self.leaves])
 
 
 class AgentPool:
@@ -201,8 +261,7 @@ class AgentPool:
         self.config = config or PoolConfig()
         self.weights = weights or default_cost_weights(world.model.dtype)
         self.slots: list[Agent | None] = [None] * self.config.capacity
-        # per slot: (its agent, that agent's parameters in NumPy); see _slot_params
-        self._host: dict[int, tuple[Agent, np.ndarray, np.ndarray]] = {}
+        self._table = _SlotTable(self.config.capacity)  # the slots' parameters, stacked
         self.best: int | None = None
         self.last: Evaluation | None = None
         self.fresh: set[int] = set()  # slots filled since the last evaluation
@@ -222,35 +281,29 @@ class AgentPool:
         agent = self.slots[slot]
         return agent is not None and agent.pinned
 
-    def _slot_params(self, slot: int) -> tuple[np.ndarray, np.ndarray]:
-        """The field vectors and the other parameters of slot ``slot``'s agent as NumPy, kept
-        while that agent holds the slot (every admission compares a newcomer with all slots:
-        converting them anew each time cost ~1 ms per admission under cProfile)."""
-        agent = self.slots[slot]
-        assert agent is not None
-        entry = self._host.get(slot)
-        if entry is None or entry[0] is not agent:
-            entry = (agent, *_host_params(agent.params))
-            self._host[slot] = entry
-        return entry[1], entry[2]
-
     def _is_duplicate(self, params: ControlParams, leaving: int | None = None) -> bool:
         """Same gains and field vectors within ``duplicate`` (max abs difference) as an agent
         that stays (the agent of slot ``leaving``, which the newcomer replaces, does not): one
-        comparison against all slots at once (slot by slot it was ~0.4 ms per admission, a
-        quarter of a CFP cycle's host time)."""
-        others = [i for i, a in enumerate(self.slots) if a is not None and i != leaving]
-        if not others:
+        comparison against the stacked slots (``_SlotTable``)."""
+        others = self.active
+        if leaving is not None:
+            others[leaving] = False
+        if not others.any():
             return False
-        kept = [self._slot_params(i) for i in others]
-        fields = np.stack([f for f, _ in kept])
+        table = self._table
+        table.sync(self.slots)
         field = np.asarray(params.field)  # agents' parameters are NumPy already (Agent)
-        near = np.max(np.abs(fields - field).reshape(len(kept), -1), axis=1) < self.config.duplicate
+        if table.fields.shape[1:] != field.shape:
+            raise ValueError(
+                f"agent field vectors of shape {field.shape}, the pool's agents have "
+                f"{table.fields.shape[1:]}"
+            )
+        diff = np.abs(table.fields - field).reshape(self.config.capacity, -1).max(axis=1)
+        near = others & (diff < self.config.duplicate)
         if not near.any():  # the usual case: the gains need not be compared
             return False
         gains = _host_params(params)[1]
-        same = np.stack([g for (_, g), n in zip(kept, near, strict=True) if n]) == gains
-        return bool(np.any(np.all(same, axis=1)))
+        return bool(np.any(np.all(table.gains[near] == gains, axis=1)))
 
     def add(self, agent: Agent) -> int | None:
         """Admit ``agent`` (free slot, else replace a worse agent); its slot or None."""
@@ -346,10 +399,9 @@ class AgentPool:
             raise RuntimeError("the agent pool is empty; add an agent first")
         cfg = self.config
         now = float(state.t)
-        first = next(a for a in self.slots if a is not None)
-        agents = [a if a is not None else first for a in self.slots]
-        params = jax.tree.map(lambda *xs: np.stack(xs), *[a.params for a in agents])  # host stack
-        n = len(agents)
+        self._table.sync(self.slots)
+        params = self._table.params()
+        n = cfg.capacity
         dtype = np.dtype(self.world.model.dtype)
         q0 = np.repeat(np.asarray(state.q, dtype)[None], n, axis=0)
         dq0 = np.repeat(np.asarray(state.dq, dtype)[None], n, axis=0)
