@@ -262,6 +262,10 @@ class AgentPool:
         self.weights = weights or default_cost_weights(world.model.dtype)
         self.slots: list[Agent | None] = [None] * self.config.capacity
         self._table = _SlotTable(self.config.capacity)  # the slots' parameters, stacked
+        self._empty = jax.tree.map(np.asarray, empty_stats(np.dtype(world.model.dtype)))
+        self._empty_prior = jax.tree.map(
+            lambda x: np.repeat(x[None], self.config.capacity, axis=0), self._empty
+        )
         self.best: int | None = None
         self.last: Evaluation | None = None
         self.fresh: set[int] = set()  # slots filled since the last evaluation
@@ -409,8 +413,7 @@ class AgentPool:
         continued = np.zeros(n, bool)
         advance = np.ones(n, bool)
         consumed = np.zeros(n, dtype)
-        empty = jax.tree.map(np.asarray, empty_stats(dtype))
-        priors = [empty] * n
+        priors = [self._empty] * n
         predictions = [self._prediction(i) for i in range(n)]
         for i, p in enumerate(predictions):
             if p is None:
@@ -424,7 +427,10 @@ class AgentPool:
                 continued[i] = True
                 q0[i], dq0[i] = p.q, p.dq
                 t0[i] = max(p.origin + p.steps * cfg.agent_dt - now, 0.0)
-        prior = jax.tree.map(lambda *xs: np.stack(xs), *priors)
+        if any(p is not None for p in predictions):
+            prior = jax.tree.map(lambda *xs: np.stack(xs), *priors)
+        else:  # predictions restart: every slot's prior is the empty one
+            prior = self._empty_prior
         start = RobotState(
             q=jnp.asarray(q0), dq=jnp.asarray(dq0), t=jnp.asarray(t0), fallback=jnp.zeros(n, dtype)
         )
@@ -441,7 +447,9 @@ class AgentPool:
             advance,
             consumed,
         )
-        final, trace, stats, terms = jax.device_get(out)
+        # per leaf np.asarray (views of the CPU buffers): jax.device_get took 1.2 ms for these
+        # 29 leaves, 0.2 ms so (docs/benchmarks.md)
+        final, trace, stats, terms = jax.tree.map(np.asarray, out)
         if cfg.continued:
             self._continue(final, trace, stats, active, continued, advance, now)
         cost = np.where(active, np.asarray(terms.total, dtype=np.float64), np.inf)
