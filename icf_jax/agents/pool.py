@@ -374,7 +374,8 @@ class AgentPool:
         if last is None:
             return []
         cfg = self.config
-        ee = np.asarray(end_effector_position(self.world.model, jnp.asarray(q)))
+        model = self.world.model  # NumPy in: jnp.asarray costs ~40-150 us per call here
+        ee = np.asarray(end_effector_position(model, np.asarray(q, model.dtype)))
         gone = []
         for i, agent in enumerate(self.slots):
             if agent is None or agent.pinned:
@@ -431,9 +432,10 @@ class AgentPool:
             prior = jax.tree.map(lambda *xs: np.stack(xs), *priors)
         else:  # predictions restart: every slot's prior is the empty one
             prior = self._empty_prior
-        start = RobotState(
-            q=jnp.asarray(q0), dq=jnp.asarray(dq0), t=jnp.asarray(t0), fallback=jnp.zeros(n, dtype)
-        )
+        # host arrays, converted by the jitted call itself (an eager jnp.asarray each cost
+        # ~40-150 us on 2 CPU cores)
+        fallback = np.zeros(n, dtype)
+        start = RobotState(q=q0, dq=dq0, t=t0, fallback=fallback)  # type: ignore[arg-type]
         # moving obstacles are predicted at constant velocity: snapshot at the real time
         out = _evaluate(
             params,
@@ -531,7 +533,9 @@ class AgentPool:
             raise RuntimeError("no best agent selected yet")
         params = agent.params
         dtype = params.dt.dtype
-        return params.replace(dt=jnp.asarray(dt, dtype), ref_t0=jnp.asarray(t, dtype))
+        # NumPy scalars of the leaves' dtype: the same compiled step as device arrays, without
+        # an eager conversion each (jnp.asarray ~40-150 us on 2 CPU cores)
+        return params.replace(dt=np.asarray(dt, dtype), ref_t0=np.asarray(t, dtype))
 
 
 def switch_fallback(
