@@ -325,7 +325,7 @@ def _simulate(scenario, planner, state, world, mode, fallback, progress, sensor)
 
 
 def _apply(state: RobotState, decision: Decision) -> tuple[ControlParams, RobotState]:
-    fb = np.asarray(float(decision.fallback), state.q.dtype)  # NumPy: no eager conversion
+    fb = jnp.asarray(float(decision.fallback), state.q.dtype)
     return decision.params, state.replace(fallback=fb)
 
 
