@@ -227,6 +227,7 @@ class _SlotTable:
 
     def _write(self, row: int, params: ControlParams) -> None:
         leaves, treedef = jax.tree.flatten(params)
+        field, gains = _host_params(params)
         if self.treedef is None or treedef != self.treedef:  # first, or other static fields
             if self.treedef is not None and self.written.any():
                 raise ValueError(
@@ -237,12 +238,11 @@ class _SlotTable:
             self.leaves = [
                 np.zeros((self.capacity, *np.shape(x)), np.asarray(x).dtype) for x in leaves
             ]
-            field, gains = _host_params(params)
             self.fields = np.zeros((self.capacity, *field.shape), field.dtype)
             self.gains = np.zeros((self.capacity, gains.size))
         for stacked, leaf in zip(self.leaves, leaves, strict=True):
             stacked[row] = leaf
-        self.fields[row], self.gains[row] = _host_params(params)
+        self.fields[row], self.gains[row] = field, gains
         self.written[row] = True
 
     def params(self) -> ControlParams:
