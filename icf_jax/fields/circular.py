@@ -41,6 +41,7 @@ from jaxtyping import Array, Float
 from .._pytree import PyTree
 from .._sums import sum_last, sums_last
 from ..world.cloud import PointCloud
+from . import pair_kernel
 
 EPS = 1e-9
 CHUNK = 16  # slots per chunk of the closest-point search (:func:`_closest`)
@@ -179,19 +180,25 @@ def cp_forces(
     return _mean_forces(cloud, x[0], (*cf, *rep, *fb, maskf))
 
 
-def _mean_forces(cloud: PointCloud, x0: Float[Array, " 3"], terms: tuple[Array, ...]) -> CPForces:
+def _mean_forces(
+    cloud: PointCloud,
+    x0: Float[Array, " 3"],
+    terms: tuple[Array, ...],
+    closest: tuple[Array, Array] | None = None,
+) -> CPForces:
     """CPForces from the ten per-point terms (cf, repulsive and fallback components, then the
-    mask) summed over their last axis in one pass: each force is the mean over the points used."""
+    mask) summed over their last axis in one pass: each force is the mean over the points used.
+    ``closest`` (distance, index) if already known, else searched (:func:`_closest`)."""
     total = jnp.stack(sums_last(terms), axis=-1)
     count = total[..., 9]
     mean = total[..., :9] / jnp.maximum(count, 1.0)[..., None]
-    closest, index = _closest(cloud, x0)
+    distance, index = _closest(cloud, x0) if closest is None else closest
     return CPForces(
         cf=mean[..., 0:3],
         repulsive=mean[..., 3:6],
         fallback=mean[..., 6:9],
         active=count,
-        closest_distance=closest,
+        closest_distance=distance,
         closest_index=index,
     )
 
@@ -222,7 +229,40 @@ def cp_forces_rigid(
     block in the pair loop; the rest is evaluated once per (control point, block). Equal to
     the general path up to rounding (tested). (Summing the blocks' sums per obstacle first, to
     evaluate the rest per obstacle, made XLA write out a (control point, 7, obstacle, block)
-    array per agent step and cost more than it saved, measured on 2 CPU cores.)"""
+    array per agent step and cost more than it saved, measured on 2 CPU cores.)
+
+    On a GPU the pair loop of a posed template is one Pallas kernel (``fields.pair_kernel``:
+    XLA splits it in two there and writes the pair weights out between them); elsewhere, and
+    for derivatives, XLA's loop."""
+    m = cloud.block
+    args = (cloud, x, k_cf, d_range, alpha, beta)
+    if cloud.block_offset is not None and pair_kernel.supported(m):
+        sums, closest = jax.lax.platform_dependent(
+            *args, cuda=_rigid_sums_kernel, default=_rigid_sums
+        )
+    else:
+        sums, closest = _rigid_sums(*args)
+    s_n: Vec = (sums[0], sums[1], sums[2])
+    toward: Vec = (sums[3], sums[4], sums[5])
+    v = _rows(cloud.velocities[::m])  # (nb,) components: one velocity per block
+    rel = _sub(v, _rows(xd, column=True))  # dd = xd_o - xd, (k, nb)
+    dd_hat, speed = _unit(rel)
+    fade = jnp.minimum(1.0, speed / jnp.maximum(v_ref, EPS))
+    b = _rows(field[:, cloud.obstacle_id[::m]])  # each block's obstacle's field vector
+    cf = _scale(_perp(_cross(s_n, b), dd_hat), fade)
+    rep = _scale(_perp(_scale(toward, -1.0), dd_hat), fade)
+    terms = (*cf, *rep, *_scale(toward, -1.0), sums[6])
+    return _mean_forces(cloud, x[0], terms, closest)  # sums over the blocks
+
+
+RigidSums = tuple[tuple[Array, ...], tuple[Array, Array]]
+
+
+def _rigid_sums(
+    cloud: PointCloud, x: Array, k_cf: Array, d_range: Array, alpha: Array, beta: Array
+) -> RigidSums:
+    """:func:`cp_forces_rigid`'s pair loop in XLA: the seven sums per (control point, block)
+    and the first control point's closest valid point (distance, index)."""
     m = cloud.block
     nb = cloud.capacity // m
 
@@ -238,16 +278,41 @@ def cp_forces_rigid(
     w_cf = maskf * k_cf * jnp.minimum(inv, 1.0 / MIN_DISTANCE)
     w_d = maskf * logistic(dist, alpha, beta) * inv  # a_i / |d_i|: sum w_d d = sum a d_hat
     sums = sums_last((*_scale(n, w_cf), *_scale(d, w_d), maskf))  # per (control point, block)
-    s_n: Vec = (sums[0], sums[1], sums[2])
-    toward: Vec = (sums[3], sums[4], sums[5])
-    v = _rows(cloud.velocities[::m])  # (nb,) components: one velocity per block
-    rel = _sub(v, _rows(xd, column=True))  # dd = xd_o - xd, (k, nb)
-    dd_hat, speed = _unit(rel)
-    fade = jnp.minimum(1.0, speed / jnp.maximum(v_ref, EPS))
-    b = _rows(field[:, cloud.obstacle_id[::m]])  # each block's obstacle's field vector
-    cf = _scale(_perp(_cross(s_n, b), dd_hat), fade)
-    rep = _scale(_perp(_scale(toward, -1.0), dd_hat), fade)
-    return _mean_forces(cloud, x[0], (*cf, *rep, *_scale(toward, -1.0), sums[6]))  # over blocks
+    return sums, _closest(cloud, x[0])
+
+
+@jax.custom_jvp
+def _rigid_sums_kernel(
+    cloud: PointCloud, x: Array, k_cf: Array, d_range: Array, alpha: Array, beta: Array
+) -> RigidSums:
+    """:func:`_rigid_sums` as one GPU kernel (``fields.pair_kernel``); derivatives are those
+    of the XLA loop (the kernel has no derivative rule of its own)."""
+    m = cloud.block
+    nb = cloud.capacity // m
+    assert cloud.block_offset is not None and cloud.block_origin is not None
+    y = x[:, None, :] - cloud.block_origin[None, :, :]  # control points from each block's origin
+    sums, least, first = pair_kernel.block_sums(
+        cloud.block_offset.reshape(nb, m, 3),
+        cloud.normals.reshape(nb, m, 3),
+        cloud.valid.reshape(nb, m),
+        y,
+        k_cf,
+        d_range,
+        alpha,
+        beta,
+        interpret=jax.default_backend() != "gpu",  # e.g. tests on CPU (not taken there else)
+    )
+    closest_sq = jnp.min(least)
+    block = jnp.argmin(least)  # the first block at the least distance
+    out = (tuple(sums), (_sqrt0(closest_sq), block * m + first[block]))
+    like = jax.eval_shape(_rigid_sums, cloud, x, k_cf, d_range, alpha, beta)
+    return jax.tree.map(lambda a, b: a.astype(b.dtype), out, like)  # the XLA loop's dtypes
+
+
+@_rigid_sums_kernel.defjvp
+def _rigid_sums_kernel_jvp(primals, tangents):  # the XLA loop's derivative, the kernel's values
+    _, derivative = jax.jvp(_rigid_sums, primals, tangents)
+    return _rigid_sums_kernel(*primals), derivative
 
 
 def _cp_forces_still(

@@ -52,6 +52,11 @@ class PointCloud(PyTree):
     valid: Bool[Array, " n"]
     still: bool = static(default=False)
     block: int = static(default=1)
+    # a posed template (:func:`cloud_at`) also keeps its two parts, points = block_offset + its
+    # block's block_origin: the template's offsets are the same for every agent, so the GPU
+    # pair kernel (``fields.pair_kernel``) reads them instead of a posed cloud per agent
+    block_offset: Float[Array, "n 3"] | None = None
+    block_origin: Float[Array, "blocks 3"] | None = None
 
     @property
     def capacity(self) -> int:
@@ -192,13 +197,16 @@ def cloud_at(template: CloudTemplate, obs: ObstacleSet, t: Float[ArrayLike, ""])
         return jnp.broadcast_to(a[:, None], (nb, m, *a.shape[1:])).reshape(nb * m, *a.shape[1:])
 
     offsets = template.local_points.reshape(nb, m, 3)
+    origins = positions[block_id]
     return PointCloud(
-        points=(positions[block_id][:, None, :] + offsets).reshape(nb * m, 3),
+        points=(origins[:, None, :] + offsets).reshape(nb * m, 3),
         normals=template.local_normals,
         velocities=per_slot(velocities[block_id]),
         obstacle_id=template.obstacle_id,
         valid=template.valid & per_slot(obs.valid[block_id]),
         block=m,
+        block_offset=template.local_points if m > 1 else None,
+        block_origin=origins if m > 1 else None,
     )
 
 
