@@ -84,7 +84,7 @@ def test_kernel_path_matches_the_xla_loop(dtype):
     """A posed template: the kernel path's sums, closest distance and closest index equal the
     XLA loop's; its derivative (the XLA loop's, by construction) is wired to the same inputs."""
     cloud, rng = posed_cloud(7, dtype)
-    assert cloud.block_offset is not None and pair_kernel.supported(cloud.block)
+    assert cloud.block_offset is not None and cloud.block & (cloud.block - 1) == 0
     x = jnp.asarray(rng.uniform(-0.1, 0.1, size=(6, 3)), dtype)
     scalars = tuple(jnp.asarray(s, dtype) for s in (K_CF, D_RANGE, ALPHA, BETA))
     (sums, (dist, index)) = _rigid_sums_kernel(cloud, x, *scalars)

@@ -25,10 +25,10 @@ Pallas' interpreter on CPU; on an H200 the two gave the same collision outcome f
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
-from jax.experimental import pallas as pl
-from jax.experimental.pallas import triton as pl_triton
 from jaxtyping import Array, Bool, Float, Int
 
 EPS = 1e-9  # as fields.circular.EPS
@@ -38,8 +38,20 @@ NUM_WARPS = 1  # per program: one agent's block (docstring)
 
 
 def supported(block: int) -> bool:
-    """Whether a block of ``block`` slots fits the kernel (Triton tiles are powers of two)."""
-    return block >= 16 and block & (block - 1) == 0
+    """Whether the kernel can serve blocks of ``block`` slots here: a CUDA device is present,
+    this JAX has Pallas' Triton backend, and the block fits a Triton tile (a power of two)."""
+    return block >= 16 and block & (block - 1) == 0 and _available()
+
+
+@functools.cache
+def _available() -> bool:
+    try:
+        if not jax.devices("cuda"):
+            return False
+        from jax.experimental.pallas import triton  # noqa: F401
+    except (RuntimeError, ImportError):  # no CUDA backend; a JAX without the Triton backend
+        return False
+    return True
 
 
 def _pow2(n: int) -> int:
@@ -70,6 +82,9 @@ def block_sums(
     p = jnp.moveaxis(offset, -1, 0)  # (3, blocks, slots)
     n = jnp.moveaxis(normal, -1, 0)
     scalars = jnp.stack([k_cf, d_range, alpha, beta]).astype(y.dtype)
+    from jax.experimental import pallas as pl  # here: an import of ~0.1 s, for GPUs only
+    from jax.experimental.pallas import triton as pl_triton
+
     sums, least, first = pl.pallas_call(
         _kernel,
         out_shape=(
