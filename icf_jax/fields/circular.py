@@ -272,13 +272,26 @@ def _rigid_sums(
 
     p, n = blocks(cloud.points), blocks(cloud.normals)
     x0, x1, x2 = _rows(x)
-    d, inv, dist = _offsets(p, (x0[:, None, None], x1[:, None, None], x2[:, None, None]))
-    mask = cloud.valid.reshape(nb, m) & (_dot(n, d) < 0.0) & (dist <= d_range)
-    maskf = mask.astype(x.dtype)
+    d = _sub(p, (x0[:, None, None], x1[:, None, None], x2[:, None, None]))
+    valid = cloud.valid.reshape(nb, m)
+    terms = rigid_pair_terms(n, d, valid, k_cf, d_range, alpha, beta)
+    return sums_last(terms), _closest(cloud, x[0])  # sums per (control point, block)
+
+
+def rigid_pair_terms(
+    n: Vec, d: Vec, valid: Array, k_cf: Array, d_range: Array, alpha: Array, beta: Array
+) -> tuple[Array, ...]:
+    """The rigid path's seven terms per (control point, point), summed over each block: n w_cf
+    (3 components), d w_d (3) and the mask; d = x_o - x, n the point's normal (components).
+    One definition for the XLA loop and the GPU kernel (``fields.pair_kernel``)."""
+    sq = _dot(d, d)
+    inv = jnp.where(sq > EPS * EPS, jax.lax.rsqrt(jnp.maximum(sq, EPS * EPS)), 0.0)
+    dist = sq * inv
+    mask = valid & (_dot(n, d) < 0.0) & (dist <= d_range)
+    maskf = mask.astype(d[0].dtype)
     w_cf = maskf * k_cf * jnp.minimum(inv, 1.0 / MIN_DISTANCE)
     w_d = maskf * logistic(dist, alpha, beta) * inv  # a_i / |d_i|: sum w_d d = sum a d_hat
-    sums = sums_last((*_scale(n, w_cf), *_scale(d, w_d), maskf))  # per (control point, block)
-    return sums, _closest(cloud, x[0])
+    return (*_scale(n, w_cf), *_scale(d, w_d), maskf)
 
 
 @jax.custom_jvp
@@ -292,6 +305,7 @@ def _rigid_sums_kernel(
     assert cloud.block_offset is not None and cloud.block_origin is not None
     y = x[:, None, :] - cloud.block_origin[None, :, :]  # control points from each block's origin
     sums, least, first = pair_kernel.block_sums(
+        rigid_pair_terms,
         cloud.block_offset.reshape(nb, m, 3),
         cloud.normals.reshape(nb, m, 3),
         cloud.valid.reshape(nb, m),

@@ -26,13 +26,12 @@ Pallas' interpreter on CPU; on an H200 the two gave the same collision outcome f
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
-EPS = 1e-9  # as fields.circular.EPS
-MIN_DISTANCE = 1e-3  # as fields.circular.MIN_DISTANCE
 SUMS = 7  # sum n w_cf (3), sum d w_d (3), count
 NUM_WARPS = 1  # per program: one agent's block (docstring)
 
@@ -58,7 +57,11 @@ def _pow2(n: int) -> int:
     return 1 << max(n - 1, 0).bit_length()
 
 
+PairTerms = Callable[..., tuple[Array, ...]]
+
+
 def block_sums(
+    terms: PairTerms,
     offset: Float[Array, "blocks slots 3"],
     normal: Float[Array, "blocks slots 3"],
     valid: Bool[Array, "blocks slots"],
@@ -69,10 +72,10 @@ def block_sums(
     beta: Array,
     interpret: bool = False,
 ) -> tuple[Float[Array, "7 k blocks"], Float[Array, " blocks"], Int[Array, " blocks"]]:
-    """Per (control point, block): sum_i n_i w_cf,i, sum_i d_i w_d,i and the count of used
-    points (``fields.circular.cp_forces_rigid``'s seven sums, d_i = offset_i - y); per block:
-    the first control point's least squared distance to a valid slot (inf if none) and the
-    first slot at it. ``interpret`` runs the kernel through Pallas' interpreter (any
+    """Per (control point, block): the sums over the block's slots of the seven ``terms``
+    (``fields.circular.rigid_pair_terms``: n w_cf, d w_d, the mask) at d_i = offset_i - y; per
+    block: the first control point's least squared distance to a valid slot (inf if none) and
+    the first slot at it. ``interpret`` runs the kernel through Pallas' interpreter (any
     backend)."""
     nb, m, _ = offset.shape
     k = y.shape[0]
@@ -86,7 +89,7 @@ def block_sums(
     from jax.experimental.pallas import triton as pl_triton
 
     sums, least, first = pl.pallas_call(
-        _kernel,
+        functools.partial(_kernel, terms),
         out_shape=(
             jax.ShapeDtypeStruct((SUMS + 1, nb, kp), y.dtype),
             jax.ShapeDtypeStruct((nb, kp), y.dtype),
@@ -112,28 +115,16 @@ def block_sums(
     return jnp.swapaxes(sums[:SUMS, :, :k], 1, 2), least[:, 0], first[:, 0]
 
 
-def _kernel(p_ref, n_ref, v_ref, y_ref, s_ref, sums_ref, least_ref, first_ref) -> None:
-    """One agent's block: (kp, slots) pairs, reduced over the slots (the XLA loop's arithmetic,
-    ``fields.circular._rigid_sums``)."""
+def _kernel(terms, p_ref, n_ref, v_ref, y_ref, s_ref, sums_ref, least_ref, first_ref) -> None:
+    """One agent's block: (kp, slots) pairs, reduced over the slots."""
     k_cf, d_range, alpha, beta = (s_ref[i] for i in range(4))
-    p = [p_ref[c, :][None, :] for c in range(3)]  # (1, slots)
-    n = [n_ref[c, :][None, :] for c in range(3)]
+    n = tuple(n_ref[c, :][None, :] for c in range(3))  # (1, slots)
     valid = v_ref[:][None, :] > 0.5
-    d = [p[c] - y_ref[c, :][:, None] for c in range(3)]  # (kp, slots)
-    sq = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
-    inv = jnp.where(sq > EPS * EPS, jax.lax.rsqrt(jnp.maximum(sq, EPS * EPS)), 0.0)
-    dist = sq * inv
-    facing = n[0] * d[0] + n[1] * d[1] + n[2] * d[2] < 0.0
-    used = valid & facing & (dist <= d_range)
-    w_cf = jnp.where(used, k_cf * jnp.minimum(inv, 1.0 / MIN_DISTANCE), 0.0)
-    amp = 1.0 / (1.0 + jnp.exp(jnp.minimum(-2.0 * (alpha - beta * dist), 80.0)))
-    w_d = jnp.where(used, amp * inv, 0.0)
-    for c in range(3):
-        sums_ref[c, :] = jnp.sum(n[c] * w_cf, axis=1)
-        sums_ref[3 + c, :] = jnp.sum(d[c] * w_d, axis=1)
-    sums_ref[6, :] = jnp.sum(used.astype(sq.dtype), axis=1)
-    sums_ref[7, :] = jnp.zeros_like(sums_ref[6, :])  # padding row: Triton tiles are powers of 2
-    masked = jnp.where(valid, sq, jnp.inf)
+    d = tuple(p_ref[c, :][None, :] - y_ref[c, :][:, None] for c in range(3))  # (kp, slots)
+    for i, term in enumerate(terms(n, d, valid, k_cf, d_range, alpha, beta)):
+        sums_ref[i, :] = jnp.sum(term, axis=1)
+    sums_ref[SUMS, :] = jnp.zeros_like(sums_ref[0, :])  # padding row: Triton tiles are 2^n
+    masked = jnp.where(valid, d[0] * d[0] + d[1] * d[1] + d[2] * d[2], jnp.inf)
     least = jnp.min(masked, axis=1)
     slot = jax.lax.broadcasted_iota(jnp.int32, masked.shape, 1)
     least_ref[:] = least
