@@ -84,6 +84,7 @@ def posed_cloud(seed: int, dtype):
     return cloud_at(tpl, stack_obstacles(obs, capacity=3, dtype=dtype), 0.3), rng
 
 
+@pytest.mark.slow  # two interpreted kernels and two XLA loops to compile, with derivatives
 @pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])
 def test_kernel_path_matches_the_xla_loop(dtype):
     """A posed template: the kernel path's sums, closest distance and closest index equal the
