@@ -298,30 +298,74 @@ def damped_inverse(
     had been one call per agent each (64 agents: 1,074 -> 497 ns per Jacobian;
     docs/benchmarks.md). A pivot is kept at no less than the float epsilon times
     the mean of the diagonal, so that the inverse stays finite where rounding leaves a pivot
-    zero or negative (an exact singularity with ``lambda_0 = 0``)."""
+    zero or negative (an exact singularity with ``lambda_0 = 0``). Derivatives of the inverse
+    and the determinant are written out as matrix products (:func:`_regularised_pinv`), not
+    traced through the unrolled factorisation."""
     size = jac.shape[0]
     jjt = gram(jac)
     manip_sq = jnp.maximum(_gram_det(jjt), 0.0)  # m^2, no sqrt: finite gradient at 0
     lam2 = jnp.where(manip_sq < m_0**2, lambda_0**2 * (1.0 - manip_sq / m_0**2), 0.0)
     trace = total(jjt[i, i] for i in range(size))
     floor = jnp.finfo(jac.dtype).eps * trace / size
-    low, pivots, inv = _pivots(jjt, lam2 + 1e-9, floor)
-    # J^T (L L^T)^-1 = (L^-T L^-1 J)^T, row by row of J
-    half: list[Array] = []
+    pinv, det = _regularised_pinv(jac, jjt, lam2 + 1e-9, floor)
+    return DampedInverse(pinv=pinv, det=det, gram_det=manip_sq)
+
+
+def _solve_gram(
+    jjt: Float[Array, "m m"], rhs: Float[Array, "m r"], shift: Array, floor: Array
+) -> tuple[list[Array], Float[Array, ""]]:
+    """The rows of (J J^T + shift I)^-1 rhs and det(J J^T + shift I), by :func:`_pivots` and
+    two unrolled triangular solves, row by row of ``rhs``."""
+    size = jjt.shape[0]
+    low, pivots, inv = _pivots(jjt, shift, floor)
+    half: list[Array] = []  # L^-1 rhs
     for i in range(size):
-        v = jac[i]
+        v = rhs[i]
         for k in range(i):
             v = v - low[i][k] * half[k]
         half.append(v * inv[i])
-    rows: list[Array] = [half[0]] * size
+    rows: list[Array] = [half[0]] * size  # L^-T L^-1 rhs
     for i in reversed(range(size)):
         v = half[i]
         for k in range(i + 1, size):
             v = v - low[k][i] * rows[k]
         rows[i] = v * inv[i]
-    return DampedInverse(
-        pinv=jnp.stack(rows, axis=-1), det=reduce(operator.mul, pivots), gram_det=manip_sq
-    )
+    return rows, reduce(operator.mul, pivots)
+
+
+@jax.custom_jvp
+def _regularised_pinv(
+    jac: Float[Array, "m n"], jjt: Float[Array, "m m"], shift: Array, floor: Array
+) -> tuple[Float[Array, "n m"], Float[Array, ""]]:
+    """J^T M^-1 and det M, M = J J^T + shift I (``jjt`` = J J^T; pivots at no less than
+    ``floor``).
+
+    Its tangent is written out (:func:`_regularised_pinv_jvp`), because autodiff through the
+    unrolled factorisation gives a graph of thousands of scalar operations that XLA copies into
+    each consumer: the gradient refinement's program had ~157,000 lines of optimised HLO and
+    compiled in 45-51 s on this project's 2-core CPU."""
+    rows, det = _solve_gram(jjt, jac, shift, floor)
+    return jnp.stack(rows, axis=-1), det
+
+
+@_regularised_pinv.defjvp
+def _regularised_pinv_jvp(primals, tangents):
+    """d(J^T M^-1) = dJ^T M^-1 - J^T M^-1 dM M^-1 and d det M = det M tr(M^-1 dM), with
+    dM = d(J J^T) + d(shift) I: M^-1 from the same factorisation (its solve extended by the
+    identity). The floor is taken as inactive (it only binds where rounding leaves a pivot at
+    or below zero, an exact singularity without damping)."""
+    jac, jjt, shift, floor = primals
+    d_jac, d_jjt, d_shift, _ = tangents
+    size, n = jac.shape
+    eye = jnp.eye(size, dtype=jac.dtype)
+    rows, det = _solve_gram(jjt, jnp.concatenate([jac, eye], 1), shift, floor)
+    solved = jnp.stack(rows)
+    m_inv_jac, m_inv = solved[:, :n], solved[:, n:]  # M^-1 J, M^-1
+    pinv = m_inv_jac.T
+    d_m = d_jjt + d_shift * eye
+    d_pinv = d_jac.T @ m_inv - pinv @ d_m @ m_inv
+    d_det = det * jnp.sum(m_inv * d_m)  # tr(M^-1 dM), both symmetric
+    return (pinv, det), (d_pinv, d_det)
 
 
 def joint_limit_acceleration(
