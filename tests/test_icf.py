@@ -107,14 +107,19 @@ def test_open_loop_runs_compile_no_program_after_the_first():
     same cloud capacity) compiles nothing: each run once compiled ~49 programs (closures over
     its model, the path's length as a shape), and a long-lived process grew ~50 MB a run (the
     soak)."""
+    import threading
+
     from jax import monitoring
 
     from icf_jax.world.generator import random_scenario
 
     counting = {"on": False, "n": 0}
+    here = threading.get_ident()
 
     def count(event: str, duration_secs: float, **_) -> None:
-        if counting["on"] and "backend_compile" in event:
+        # this thread's compilations only: an earlier test's thread (e.g. a real-time run's
+        # agent thread still finishing its first compilation) may compile meanwhile
+        if counting["on"] and "backend_compile" in event and threading.get_ident() == here:
             counting["n"] += 1
 
     monitoring.register_event_duration_secs_listener(count)
