@@ -124,8 +124,11 @@ def _kernel(terms, p_ref, n_ref, v_ref, y_ref, s_ref, sums_ref, least_ref, first
     for i, term in enumerate(terms(n, d, valid, k_cf, d_range, alpha, beta)):
         sums_ref[i, :] = jnp.sum(term, axis=1)
     sums_ref[SUMS, :] = jnp.zeros_like(sums_ref[0, :])  # padding row: Triton tiles are 2^n
-    masked = jnp.where(valid, d[0] * d[0] + d[1] * d[1] + d[2] * d[2], jnp.inf)
-    least = jnp.min(masked, axis=1)
-    slot = jax.lax.broadcasted_iota(jnp.int32, masked.shape, 1)
-    least_ref[:] = least
-    first_ref[:] = jnp.min(jnp.where(masked == least[:, None], slot, masked.shape[1]), axis=1)
+    # the closest valid slot to the first control point only (the others' are not needed)
+    d0 = tuple(p_ref[c, :] - y_ref[c, 0] for c in range(3))  # (slots,)
+    masked = jnp.where(valid[0], d0[0] * d0[0] + d0[1] * d0[1] + d0[2] * d0[2], jnp.inf)
+    least = jnp.min(masked)
+    slot = jax.lax.broadcasted_iota(jnp.int32, masked.shape, 0)
+    first = jnp.min(jnp.where(masked == least, slot, masked.shape[0]))
+    least_ref[:] = jnp.full(least_ref.shape, least)
+    first_ref[:] = jnp.full(first_ref.shape, first)
