@@ -262,19 +262,26 @@ def _rigid_sums(
     cloud: PointCloud, x: Array, k_cf: Array, d_range: Array, alpha: Array, beta: Array
 ) -> RigidSums:
     """:func:`cp_forces_rigid`'s pair loop in XLA: the seven sums per (control point, block)
-    and the first control point's closest valid point (distance, index)."""
+    and the first control point's closest valid point (distance, index).
+
+    The offsets d = offset - (x - origin) come, as in the GPU kernel, from the template's
+    offsets (shared by every agent of a batch) and each block's origin; the offsets and normals
+    enter as component rows materialised once (an optimisation barrier), so the loop reads
+    them contiguously. Fused into the loop, their (n, 3) layout made every vector of 8 points
+    gather its components with shuffles: the barrier made 64 agents x 1,000 points ~13 % faster
+    on 2 CPU cores (docs/benchmarks.md)."""
     m = cloud.block
     nb = cloud.capacity // m
-
-    def blocks(a: Array) -> Vec:  # (n, 3) -> components (nb, m)
-        c = _rows(a)
-        return c[0].reshape(nb, m), c[1].reshape(nb, m), c[2].reshape(nb, m)
-
-    p, n = blocks(cloud.points), blocks(cloud.normals)
-    x0, x1, x2 = _rows(x)
-    d = _sub(p, (x0[:, None, None], x1[:, None, None], x2[:, None, None]))
+    if cloud.block_offset is None or cloud.block_origin is None:  # a cloud built as blocks
+        offset, origin = cloud.points, jnp.zeros((nb, 3), cloud.points.dtype)
+    else:
+        offset, origin = cloud.block_offset, cloud.block_origin
+    rows = jax.lax.optimization_barrier(jnp.stack([*_rows(offset), *_rows(cloud.normals)]))
+    rows = rows.reshape(6, nb, m)
+    y = _rows(x[:, None, :] - origin[None], column=True)  # control points from block origins
+    d = _sub((rows[0], rows[1], rows[2]), y)  # (k, nb, m) components
     valid = cloud.valid.reshape(nb, m)
-    terms = rigid_pair_terms(n, d, valid, k_cf, d_range, alpha, beta)
+    terms = rigid_pair_terms((rows[3], rows[4], rows[5]), d, valid, k_cf, d_range, alpha, beta)
     return sums_last(terms), _closest(cloud, x[0])  # sums per (control point, block)
 
 
