@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import icf_jax as ij
-from icf_jax.agents.batch import predict_batch, snapshot_world, stack_agents
+from icf_jax.agents.batch import default_unroll, predict_batch, snapshot_world, stack_agents
 from icf_jax.agents.rollout import initial_state
 from icf_jax.bench.report import device_description, today, update_section
 from icf_jax.control import make_params
@@ -97,7 +97,9 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--shelf", type=int, nargs="*", default=[1000, 10_000, 100_000])
     parser.add_argument("--shelf-agents", type=int, default=64 if on_cpu else 4096)
-    parser.add_argument("--unroll", type=int, default=1, help="lax.scan unroll")
+    parser.add_argument(
+        "--unroll", type=int, default=None, help="lax.scan unroll (default: default_unroll())"
+    )
     parser.add_argument("--no-write", action="store_true")
     args = parser.parse_args()
     device = device_description()
@@ -123,14 +125,14 @@ def main() -> None:
                 f"run {run:.3f} s, {rate:,.0f} agent-steps/s, finite={ok}"
             )
             if not args.no_write:  # after every row, so a cut-off run keeps what it measured
-                write(rows, args.steps, device)
+                write(rows, args.steps, device, args.unroll)
     if args.shelf:
         shelf_rows = shelf(args.shelf, args.shelf_agents, args.steps, args.unroll, fn)
         if not args.no_write:
             write_shelf(shelf_rows, args.shelf_agents, args.steps, device)
 
 
-def shelf(sizes, n_agents: int, steps: int, unroll: int, fn) -> list[tuple]:
+def shelf(sizes, n_agents: int, steps: int, unroll: int | None, fn) -> list[tuple]:
     """Agent-steps/s on the static bookshelf: all points against range culling (docstring)."""
     from bench_control import SHELF, shelf_cloud  # scripts/ is on the path of a script run
 
@@ -196,7 +198,7 @@ def write_shelf(rows, n_agents: int, steps: int, device: str) -> None:
     update_section(DOCS, f"agents-shelf-{jax.default_backend()}", body, "Benchmarks")
 
 
-def write(rows, steps: int, device: str) -> None:
+def write(rows, steps: int, device: str, unroll: int | None) -> None:
     lines = [
         "| cloud points | agents | compile [s] | run [s] | agent-steps/s |",
         "|---:|---:|---:|---:|---:|",
@@ -207,7 +209,8 @@ def write(rows, steps: int, device: str) -> None:
             f"### Predictive agents on {jax.default_backend().upper()}",
             "",
             f"`predict_batch`: {steps} steps per agent, `cf-fixed` with random field vectors, "
-            f"{ij.panda().num_cps + 1} control points, trace recorded every step "
+            f"{ij.panda().num_cps + 1} control points, trace recorded every step, "
+            f"{default_unroll() if unroll is None else unroll} steps per loop iteration "
             "(`python scripts/bench_agents.py`).",
             f"Device: {device}. Date: {today()}.",
             "",

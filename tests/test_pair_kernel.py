@@ -97,8 +97,11 @@ def test_kernel_path_matches_the_xla_loop(dtype):
     (want, (want_dist, want_index)) = _rigid_sums(cloud, x, *scalars)
     assert float(np.sum(want[6])) > 20
     tol = 1e-4 if dtype == jnp.float32 else 1e-9
+    # compiled on a GPU, float32 kernels take the logistic weight through the approximate tanh
+    # (error below 3e-4 per pair, pair_kernel._approx_logistic)
+    rel = 2e-3 if dtype == jnp.float32 and jax.default_backend() == "gpu" else tol
     for got, ref in zip(sums, want, strict=True):
-        assert_close(got, ref, tol * float(np.max(np.abs(np.stack(want)))))
+        assert_close(got, ref, rel * float(np.max(np.abs(np.stack(want)))))
     assert_close(dist, want_dist, tol)
     assert int(index) == int(want_index)
     tangent = jnp.asarray(rng.normal(size=x.shape), dtype)

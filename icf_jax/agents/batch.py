@@ -111,8 +111,22 @@ def _record(v: _Visit, world: World) -> AgentTrace:
     )
 
 
+def default_unroll() -> int:
+    """Steps per loop iteration of the rollouts by default: 4 on a GPU, 1 elsewhere.
+
+    On a GPU each iteration of XLA's loop launches its kernels and checks the loop condition;
+    four steps per iteration took 4,096 agents x 1,000 points from 63 to 43 kernels per step
+    and 1.19e7 to 1.31e7 agent-steps/s on an H200 (compile 6 -> 17 s; docs/benchmarks.md,
+    seventh session). On CPU the loop's overhead is small and compilation is what costs."""
+    return 1 if jax.default_backend() == "cpu" else 4
+
+
 def predict(
-    params: ControlParams, state: RobotState, world: World, num_steps: int, unroll: int = 1
+    params: ControlParams,
+    state: RobotState,
+    world: World,
+    num_steps: int,
+    unroll: int | None = None,
 ) -> tuple[RobotState, AgentTrace]:
     """Roll one agent out for ``num_steps`` steps; the trace includes the start state.
 
@@ -126,20 +140,25 @@ def predict(
     a batch (its 4x4 products evaluating each joint's cosine again per multiply-add), and
     positions computed there had XLA evaluate the motion model (all four kinds, selected)
     again for every (sphere, obstacle) pair (docs/benchmarks.md). ``unroll`` steps per loop
-    iteration (``lax.scan``'s unroll): on a GPU, where every loop iteration costs kernel
-    launches and a loop-condition check, a larger value trades compile time for run time."""
+    iteration (``lax.scan``'s unroll; None: :func:`default_unroll`) trade compile time for
+    run time."""
 
     def body(s, _):
         new, cmd = step_with_command(params, s, world)
         return new, _visit(s, world, cmd)
 
+    unroll = default_unroll() if unroll is None else unroll
     final, visited = jax.lax.scan(body, state, None, length=num_steps, unroll=unroll)
     visits = jax.tree.map(lambda a, b: jnp.concatenate([a, b[None]]), visited, _visit(final, world))
     return final, jax.vmap(_record, in_axes=(0, None))(visits, world)
 
 
 def predict_batch(
-    params: ControlParams, state: RobotState, world: World, num_steps: int, unroll: int = 1
+    params: ControlParams,
+    state: RobotState,
+    world: World,
+    num_steps: int,
+    unroll: int | None = None,
 ) -> tuple[RobotState, AgentTrace]:
     """:func:`predict` for a batch: ``params`` and ``state`` carry a leading agent axis, the
     world is shared."""

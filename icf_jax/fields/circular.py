@@ -32,6 +32,7 @@ into their x, y, z components so that XLA fuses the per-point arithmetic into fe
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from functools import reduce
 
 import jax
@@ -286,18 +287,26 @@ def _rigid_sums(
 
 
 def rigid_pair_terms(
-    n: Vec, d: Vec, valid: Array, k_cf: Array, d_range: Array, alpha: Array, beta: Array
+    n: Vec,
+    d: Vec,
+    valid: Array,
+    k_cf: Array,
+    d_range: Array,
+    alpha: Array,
+    beta: Array,
+    amplitude: Callable[[Array, Array, Array], Array] = logistic,
 ) -> tuple[Array, ...]:
     """The rigid path's seven terms per (control point, point), summed over each block: n w_cf
     (3 components), d w_d (3) and the mask; d = x_o - x, n the point's normal (components).
-    One definition for the XLA loop and the GPU kernel (``fields.pair_kernel``)."""
+    One definition for the XLA loop and the GPU kernel (``fields.pair_kernel``, which passes
+    its own evaluation of the ``amplitude`` f(|d|))."""
     sq = _dot(d, d)
     inv = jnp.where(sq > EPS * EPS, jax.lax.rsqrt(jnp.maximum(sq, EPS * EPS)), 0.0)
     dist = sq * inv
     mask = valid & (_dot(n, d) < 0.0) & (dist <= d_range)
     maskf = mask.astype(d[0].dtype)
     w_cf = maskf * k_cf * jnp.minimum(inv, 1.0 / MIN_DISTANCE)
-    w_d = maskf * logistic(dist, alpha, beta) * inv  # a_i / |d_i|: sum w_d d = sum a d_hat
+    w_d = maskf * amplitude(dist, alpha, beta) * inv  # a_i / |d_i|: sum w_d d = sum a d_hat
     return (*_scale(n, w_cf), *_scale(d, w_d), maskf)
 
 

@@ -88,8 +88,12 @@ def block_sums(
     from jax.experimental import pallas as pl  # here: an import of ~0.1 s, for GPUs only
     from jax.experimental.pallas import triton as pl_triton
 
+    # the logistic weight as 1/2 (1 + tanh) with the hardware's approximate tanh (one
+    # instruction; float32 only) where compiled; the interpreter has no inline assembly
+    fast = not interpret and y.dtype == jnp.float32
+    amplitude = _approx_logistic if fast else None
     sums, least, first = pl.pallas_call(
-        functools.partial(_kernel, terms),
+        functools.partial(_kernel, terms, amplitude),
         out_shape=(
             jax.ShapeDtypeStruct((SUMS + 1, nb, kp), y.dtype),
             jax.ShapeDtypeStruct((nb, kp), y.dtype),
@@ -115,13 +119,26 @@ def block_sums(
     return jnp.swapaxes(sums[:SUMS, :, :k], 1, 2), least[:, 0], first[:, 0]
 
 
-def _kernel(terms, p_ref, n_ref, v_ref, y_ref, s_ref, sums_ref, least_ref, first_ref) -> None:
+def _approx_logistic(s: Array, alpha: Array, beta: Array) -> Array:
+    """f(s) = 1/2 (1 + tanh(alpha - beta s)), the paper's form, through PTX's ``tanh.approx``
+    (absolute error of f below 3e-4): the exact ``exp`` and division in IEEE precision were
+    the kernel's largest cost (H200: the kernel 199 -> 175 us per step; drift and collision
+    outcomes in docs/benchmarks.md, 2026-12-24, seventh session)."""
+    from jax.experimental.pallas import triton as pl_triton
+
+    return 0.5 + 0.5 * pl_triton.approx_tanh(alpha - beta * s)
+
+
+def _kernel(
+    terms, amplitude, p_ref, n_ref, v_ref, y_ref, s_ref, sums_ref, least_ref, first_ref
+) -> None:
     """One agent's block: (kp, slots) pairs, reduced over the slots."""
     k_cf, d_range, alpha, beta = (s_ref[i] for i in range(4))
     n = tuple(n_ref[c, :][None, :] for c in range(3))  # (1, slots)
     valid = v_ref[:][None, :] > 0.5
     d = tuple(p_ref[c, :][None, :] - y_ref[c, :][:, None] for c in range(3))  # (kp, slots)
-    for i, term in enumerate(terms(n, d, valid, k_cf, d_range, alpha, beta)):
+    extra = {} if amplitude is None else {"amplitude": amplitude}
+    for i, term in enumerate(terms(n, d, valid, k_cf, d_range, alpha, beta, **extra)):
         sums_ref[i, :] = jnp.sum(term, axis=1)
     sums_ref[SUMS, :] = jnp.zeros_like(sums_ref[0, :])  # padding row: Triton tiles are 2^n
     # the closest valid slot to the first control point only (the others' are not needed)
