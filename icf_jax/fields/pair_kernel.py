@@ -8,7 +8,7 @@ booleans per agent step, and a second reduces them (H200, 4,096 agents x 1,000 p
 112 us, and 18.5 us for the closest-point search, of a 411 us agent step). This kernel keeps
 pairs, sums and the closest-slot search in registers: 194 us for all three, 350 us per step,
 1.04e7 -> 1.21e7 agent-steps/s (docs/benchmarks.md, "Predictive agents", 2026-12-23, fifth
-session).
+session); with the logistic weight through the approximate tanh 175 us (seventh session).
 
 Layout: one program per (agent, block), one warp each (Pallas' batching adds the agents to the
 grid). Measured and dropped: four warps per program (cross-warp reductions; slower than XLA in
