@@ -90,10 +90,10 @@ def block_sums(
 
     # the logistic weight as 1/2 (1 + tanh) with the hardware's approximate tanh (one
     # instruction; float32 only) where compiled; the interpreter has no inline assembly
-    fast = not interpret and y.dtype == jnp.float32
-    amplitude = _approx_logistic if fast else None
+    if not interpret and y.dtype == jnp.float32:
+        terms = functools.partial(terms, amplitude=_approx_logistic)
     sums, least, first = pl.pallas_call(
-        functools.partial(_kernel, terms, amplitude),
+        functools.partial(_kernel, terms),
         out_shape=(
             jax.ShapeDtypeStruct((SUMS + 1, nb, kp), y.dtype),
             jax.ShapeDtypeStruct((nb, kp), y.dtype),
@@ -129,16 +129,13 @@ def _approx_logistic(s: Array, alpha: Array, beta: Array) -> Array:
     return 0.5 + 0.5 * pl_triton.approx_tanh(alpha - beta * s)
 
 
-def _kernel(
-    terms, amplitude, p_ref, n_ref, v_ref, y_ref, s_ref, sums_ref, least_ref, first_ref
-) -> None:
+def _kernel(terms, p_ref, n_ref, v_ref, y_ref, s_ref, sums_ref, least_ref, first_ref) -> None:
     """One agent's block: (kp, slots) pairs, reduced over the slots."""
     k_cf, d_range, alpha, beta = (s_ref[i] for i in range(4))
     n = tuple(n_ref[c, :][None, :] for c in range(3))  # (1, slots)
     valid = v_ref[:][None, :] > 0.5
     d = tuple(p_ref[c, :][None, :] - y_ref[c, :][:, None] for c in range(3))  # (kp, slots)
-    extra = {} if amplitude is None else {"amplitude": amplitude}
-    for i, term in enumerate(terms(n, d, valid, k_cf, d_range, alpha, beta, **extra)):
+    for i, term in enumerate(terms(n, d, valid, k_cf, d_range, alpha, beta)):
         sums_ref[i, :] = jnp.sum(term, axis=1)
     sums_ref[SUMS, :] = jnp.zeros_like(sums_ref[0, :])  # padding row: Triton tiles are 2^n
     # the closest valid slot to the first control point only (the others' are not needed)
