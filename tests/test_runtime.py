@@ -108,3 +108,14 @@ def test_compilation_cache_folder_follows_the_settings(tmp_path):
         )  # fmt: skip
         assert result.returncode == 0, result.stderr
         assert result.stdout.strip().splitlines()[-1] == expected, (extra, result.stdout)
+
+
+def test_small_products_stay_xla_loops():
+    """The flags (set by conftest, as ``icf run`` sets them) keep small batched products out of
+    YNNPACK: the command's 7 x 4 x 12 product compiles to XLA's own loop, no library fusion."""
+    import jax
+    import jax.numpy as jnp
+
+    product = jax.jit(lambda a, b: jnp.einsum("kij,kjl->kil", a, b))
+    text = product.lower(jnp.ones((7, 4, 4)), jnp.ones((7, 4, 12))).compile().as_text()
+    assert not [line for line in text.splitlines() if "ynn_fusion" in line]
