@@ -326,6 +326,8 @@ def main() -> None:
     parser.add_argument("--no-write", action="store_true")
     args = parser.parse_args()
     configure_low_latency()  # before any computation (icf_jax.runtime)
+    # the compile column is a cold compile: programs are not loaded from the persistent cache
+    jax.config.update("jax_enable_compilation_cache", False)
     device = device_description()
     print(f"device: {device}")
     mj = ij.panda_mjmodel()

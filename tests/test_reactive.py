@@ -123,6 +123,46 @@ def test_limit_command_respects_velocity_and_position_limits():
     assert_close(out, [0.1, -0.5], 1e-9)  # joint 0 stops at its upper limit
 
 
+def test_controller_pads_small_clouds_into_one_program():
+    """Clouds of fewer than MIN_COMMAND_SLOTS points are padded with masked-out slots: the
+    command equals the pure law on the cloud as given, and clouds of 16 and 64 points (and an
+    empty one) share one compiled program."""
+    from icf_jax.planners.reactive import MIN_COMMAND_SLOTS
+    from icf_jax.world.cloud import PointCloud, empty_cloud, padded
+
+    sc = ij.load_scenario("static1-compact")
+    world = build_world(sc)
+    params = make_params(world.model, 1, "cf")
+    ctrl = Controller(world.model, params, sc.goal_pos, sc.goal_rot)
+    posed = cloud_at(world.template, world.obstacles, 0.0)
+    slots = np.flatnonzero(np.asarray(posed.valid))
+    q = np.asarray(sc.q_start, float) + 0.05
+    dq = np.linspace(-0.2, 0.2, 7)
+    for n in (16, 64):
+        keep = slots[np.linspace(0, len(slots) - 1, n).astype(int)]
+        cloud = PointCloud(
+            points=posed.points[keep],
+            normals=posed.normals[keep],
+            velocities=posed.velocities[keep] + jnp.array([0.0, -0.1, 0.0], posed.points.dtype),
+            obstacle_id=posed.obstacle_id[keep],
+            valid=posed.valid[keep],
+        )
+        assert cloud.capacity < MIN_COMMAND_SLOTS
+        dtype = world.model.dtype
+        pure = control_command(
+            params, world.model, jnp.asarray(q, dtype), jnp.asarray(dq, dtype), cloud,
+            jnp.asarray(sc.goal_pos, dtype), jnp.asarray(sc.goal_rot, dtype),
+            jnp.asarray(0.0, dtype),
+        )  # fmt: skip
+        out = ctrl.command(q, dq, cloud)
+        assert np.abs(pure.dq).max() > 0.05  # the cloud is in range: a real command
+        assert_close(out, pure.dq, 1e-6)
+    ctrl.command(q, dq, empty_cloud(0, moving=True))
+    assert ctrl._fn._cache_size() == 1
+    with pytest.raises(ValueError, match=r"cannot be padded to 1; expected capacity >= its"):
+        padded(posed, 1)  # a posed template keeps its blocks
+
+
 @pytest.mark.slow
 def test_singular_pose_and_degenerate_cloud_give_finite_command_and_gradient():
     sc = ij.load_scenario("static1-compact")

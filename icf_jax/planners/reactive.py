@@ -15,10 +15,17 @@ import numpy as np
 from ..control import ControlParams, control_command, make_params
 from ..fields.heuristics import goal_heuristic
 from ..robot.kinematics import forward_kinematics
-from ..world.cloud import COMPONENTS, PointCloud, as_rows, empty_cloud, from_rows
+from ..world.cloud import COMPONENTS, PointCloud, as_rows, empty_cloud, from_rows, padded
 from ..world.neighbours import CloudIndex, fitted
 from ..world.scene import World, scene_cloud
 from ..world.skin import SkinList, build_skin, moved
+
+# Clouds of fewer slots (without block structure) are padded to this many masked-out slots for
+# the command: one compiled program for every small cloud, and below ~200 points XLA's thunk
+# executor handed part of the command to its worker thread, which made it slower than at 256
+# points (measured on 2 CPU cores, the same commands: 16-192 points 98-125 us per public
+# command, padded to 256 ~87 us; docs/benchmarks.md).
+MIN_COMMAND_SLOTS = 256
 
 REACTIVE_METHODS = {
     "apf": "Khatib's artificial potential field (repulsion from each obstacle's closest point)",
@@ -177,8 +184,9 @@ class Controller:
             raise ValueError(
                 f"cloud obstacle_id: expected integers, got dtype {cloud.obstacle_id.dtype}"
             )
-        if cap == 0:  # nothing sensed: one masked-out point keeps the shapes non-empty
-            clean = empty_cloud(1, dtype=self.model.dtype).replace(still=cloud.still)
+        if cap == 0:  # nothing sensed: masked-out points keep the shapes non-empty
+            clean = empty_cloud(MIN_COMMAND_SLOTS, dtype=self.model.dtype)
+            clean = clean.replace(still=cloud.still)
         else:
             flags = np.asarray(_cloud_flags(cloud))
             if flags[:3].any():
@@ -186,6 +194,8 @@ class Controller:
             # NaN/inf at masked-out points are allowed (e.g. a depth image's holes): zeroed
             # once per cloud, so that no 0 x NaN reaches the forces
             clean = _zero_masked(cloud) if flags[3] else cloud
+            if cap < MIN_COMMAND_SLOTS and clean.block == 1:
+                clean = padded(clean, MIN_COMMAND_SLOTS)
         # held: no identity reuse
         self._checked_cloud, self._clean_cloud = cloud, _rows_of(clean)
 

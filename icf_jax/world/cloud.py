@@ -332,6 +332,24 @@ def empty_cloud(capacity: int, *, moving: bool = False, dtype=jnp.float32) -> Po
     )
 
 
+def padded(cloud: PointCloud, capacity: int) -> PointCloud:
+    """``cloud`` with masked-out points (far away, like :func:`empty_cloud`'s) appended up to
+    ``capacity`` slots; the same forces. Only for clouds without block structure (block 1)."""
+    extra = capacity - cloud.capacity
+    if extra < 0 or cloud.block != 1:
+        raise ValueError(
+            f"padded: a cloud of {cloud.capacity} slots (block {cloud.block}) cannot be padded "
+            f"to {capacity}; expected capacity >= its slots and block 1"
+        )
+    fill = empty_cloud(extra, dtype=cloud.points.dtype)
+    return cloud.replace(
+        **{
+            name: jnp.concatenate([getattr(cloud, name), getattr(fill, name)])
+            for name in (*COMPONENTS, "obstacle_id", "valid")
+        }
+    )
+
+
 def _check_points(points: ArrayLike) -> np.ndarray:
     pts = np.asarray(points, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3:
