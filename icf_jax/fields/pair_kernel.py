@@ -11,9 +11,19 @@ pairs, sums and the closest-slot search in registers: 194 us for all three, 350 
 session); with the logistic weight through the approximate tanh 175 us (seventh session).
 
 Layout: one program per (agent, block), one warp each (Pallas' batching adds the agents to the
-grid). Measured and dropped: four warps per program (cross-warp reductions; slower than XLA in
-a whole benchmark), one program per agent looping over its blocks (468 us: too few warps to
-hide latency), several agents per program (1.9-7.5 ms: register spills).
+grid), the pairs as a (slots, control points) tile summed over its first axis, blocks of 64
+slots (``world.cloud.GPU_BLOCK``). The likely reason for the orientation's gain: Triton spreads
+a tile's last axis over the warp's lanes, so as (control points, slots) each of the 7 x 8 sums
+is a reduction across lanes, and as (slots, control points) more of it stays in a lane's
+registers. H200, 4,096 agents x 1,000
+points x 200 steps, variants compiled in one process and called in turn, two rounds
+(docs/benchmarks.md, 2026-12-24, ninth session): (control points, slots) with blocks of 128
+1.425e7 agent-steps/s, (slots, control points) with blocks of 128 1.655e7, of 64 1.76e7, of 32
+1.51e7, of 256 7.0e6. Also measured and dropped: four warps per program (cross-warp
+reductions; slower than XLA in a whole benchmark), two warps with the transposed tile
+(1.21e7), one program per agent looping over its blocks (468 us: too few warps to hide
+latency), several agents per program (1.9-7.5 ms: register spills), the slots as (4, 32) per
+control point (9.9e6).
 
 The points enter as their offsets from their block's origin (``PointCloud.block_offset``, the
 template's local points: one array for every agent) and each control point as its offset from
@@ -130,17 +140,18 @@ def _approx_logistic(s: Array, alpha: Array, beta: Array) -> Array:
 
 
 def _kernel(terms, p_ref, n_ref, v_ref, y_ref, s_ref, sums_ref, least_ref, first_ref) -> None:
-    """One agent's block: (kp, slots) pairs, reduced over the slots."""
+    """One agent's block: (slots, kp) pairs, reduced over the slots (axis 0: see the module's
+    "Layout")."""
     k_cf, d_range, alpha, beta = (s_ref[i] for i in range(4))
-    n = tuple(n_ref[c, :][None, :] for c in range(3))  # (1, slots)
-    valid = v_ref[:][None, :] > 0.5
-    d = tuple(p_ref[c, :][None, :] - y_ref[c, :][:, None] for c in range(3))  # (kp, slots)
+    n = tuple(n_ref[c, :][:, None] for c in range(3))  # (slots, 1)
+    valid = v_ref[:][:, None] > 0.5
+    d = tuple(p_ref[c, :][:, None] - y_ref[c, :][None, :] for c in range(3))  # (slots, kp)
     for i, term in enumerate(terms(n, d, valid, k_cf, d_range, alpha, beta)):
-        sums_ref[i, :] = jnp.sum(term, axis=1)
+        sums_ref[i, :] = jnp.sum(term, axis=0)
     sums_ref[SUMS, :] = jnp.zeros_like(sums_ref[0, :])  # padding row: Triton tiles are 2^n
     # the closest valid slot to the first control point only (the others' are not needed)
     d0 = tuple(p_ref[c, :] - y_ref[c, 0] for c in range(3))  # (slots,)
-    masked = jnp.where(valid[0], d0[0] * d0[0] + d0[1] * d0[1] + d0[2] * d0[2], jnp.inf)
+    masked = jnp.where(v_ref[:] > 0.5, d0[0] * d0[0] + d0[1] * d0[1] + d0[2] * d0[2], jnp.inf)
     least = jnp.min(masked)
     slot = jax.lax.broadcasted_iota(jnp.int32, masked.shape, 0)
     first = jnp.min(jnp.where(masked == least, slot, masked.shape[0]))

@@ -68,9 +68,10 @@ class PointCloud(PyTree):
 # less one per obstacle). Measured (docs/benchmarks.md, "Rigid clouds"), 1,000 moving points:
 # on 2 CPU cores 16, 32 and 64 within the spread (38-39k agent-steps/s, 64 agents); on an H100
 # 4.3 / 6.6 / 8.0 / 9.2e6 agent-steps/s for 16 / 32 / 64 / 128 (4,096 agents): XLA's GPU
-# reduction over a row of 16 is slow.
+# reduction over a row of 16 is slow. GPUs now sum the blocks in one kernel
+# (``fields.pair_kernel``), fastest with 64 (H200: 1.51 / 1.76 / 1.66e7 for 32 / 64 / 128).
 BLOCK = 16
-GPU_BLOCK = 128
+GPU_BLOCK = 64
 
 
 COMPONENTS = ("points", "normals", "velocities")  # a cloud's (..., 3) fields
