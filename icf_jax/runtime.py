@@ -26,7 +26,7 @@ per command (0.075 ms with one worker against 0.10-0.13 ms with two, 1000 cloud 
   products to YNNPACK, and the command's one product of 7 x 4 x 12 becomes a library call of
   ~5 us where XLA's own loop takes ~1 us (profiled). Measured on a 2-core AMD EPYC, processes
   alternated: the public command at 1,000 points 125-127 -> 115-121 us, 64 agents x 1,000
-  points 55-60k -> 59-63k agent-steps/s, the same outputs;
+  points 55-60k -> 54-63k agent-steps/s, the same outputs;
 - one intra-op worker: XLA sizes that pool by the CPU affinity of the thread that starts the CPU
   backend, so the backend is started while this thread is pinned to one core, and the affinity
   is restored at once, for this thread and for the threads the backend started meanwhile.

@@ -15,15 +15,14 @@ grid), the pairs as a (slots, control points) tile summed over its first axis, b
 slots (``world.cloud.GPU_BLOCK``). The likely reason for the orientation's gain: Triton spreads
 a tile's last axis over the warp's lanes, so as (control points, slots) each of the 7 x 8 sums
 is a reduction across lanes, and as (slots, control points) more of it stays in a lane's
-registers. H200, 4,096 agents x 1,000
-points x 200 steps, variants compiled in one process and called in turn, two rounds
-(docs/benchmarks.md, 2026-12-24, ninth session): (control points, slots) with blocks of 128
-1.425e7 agent-steps/s, (slots, control points) with blocks of 128 1.655e7, of 64 1.76e7, of 32
-1.51e7, of 256 7.0e6. Also measured and dropped: four warps per program (cross-warp
-reductions; slower than XLA in a whole benchmark), two warps with the transposed tile
-(1.21e7), one program per agent looping over its blocks (468 us: too few warps to hide
-latency), several agents per program (1.9-7.5 ms: register spills), the slots as (4, 32) per
-control point (9.9e6).
+registers. H200, 4,096 agents x 1,000 points x 200 steps, variants compiled in one process and
+called in turn, two rounds (docs/benchmarks.md, 2026-12-24, ninth session): (control points,
+slots) with blocks of 128 1.425e7 agent-steps/s, (slots, control points) with blocks of 128
+1.655e7, of 64 1.76e7, of 32 1.51e7, of 256 7.0e6. Also measured and dropped: four warps per
+program (cross-warp reductions; slower than XLA in a whole benchmark), two warps with the
+transposed tile (1.21e7), one program per agent looping over its blocks (468 us: too few warps
+to hide latency), several agents per program (1.9-7.5 ms: register spills), the slots as
+(4, 32) per control point (9.9e6).
 
 The points enter as their offsets from their block's origin (``PointCloud.block_offset``, the
 template's local points: one array for every agent) and each control point as its offset from

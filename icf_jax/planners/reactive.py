@@ -23,7 +23,7 @@ from ..world.skin import SkinList, build_skin, moved
 # Clouds of fewer slots (without block structure) are padded to this many masked-out slots for
 # the command: one compiled program for every small cloud, and below ~200 points XLA's thunk
 # executor handed part of the command to its worker thread, which made it slower than at 256
-# points (measured on 2 CPU cores, the same commands: 16-192 points 98-125 us per public
+# points (measured on 2 CPU cores, the same commands: 16-192 points 105-122 us per public
 # command, padded to 256 ~87 us; docs/benchmarks.md).
 MIN_COMMAND_SLOTS = 256
 
