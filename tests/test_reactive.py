@@ -163,6 +163,33 @@ def test_controller_pads_small_clouds_into_one_program():
         padded(posed, 1)  # a posed template keeps its blocks
 
 
+def test_controller_reads_small_posed_templates_as_plain_clouds():
+    """A posed template of fewer than RIGID_MIN_SLOTS slots takes the general force path in the
+    command (faster there for one command): the same command as the pure law's rigid path."""
+    from icf_jax.planners.reactive import RIGID_MIN_SLOTS
+
+    sc = ij.load_scenario("static1-compact")
+    world = build_world(sc)
+    posed = cloud_at(world.template, world.obstacles, 0.0)
+    assert posed.block > 1 and posed.capacity < RIGID_MIN_SLOTS
+    params = make_params(world.model, world.obstacles.capacity, "cf-fixed")
+    field = np.random.default_rng(0).normal(size=params.field.shape)
+    params = params.replace(field=jnp.asarray(field, params.field.dtype))
+    ctrl = Controller(world.model, params, sc.goal_pos, sc.goal_rot)
+    dtype = world.model.dtype
+    q = np.asarray(sc.q_start, float)
+    dq = np.linspace(-0.2, 0.2, 7)
+    rigid = control_command(
+        params, world.model, jnp.asarray(q, dtype), jnp.asarray(dq, dtype), posed,
+        jnp.asarray(sc.goal_pos, dtype), jnp.asarray(sc.goal_rot, dtype),
+        jnp.asarray(0.0, dtype),
+    )  # fmt: skip
+    out = ctrl.command(q, dq, posed)
+    assert ctrl._clean_cloud[1].block == 1
+    assert np.abs(rigid.f_cp).max() > 1e-3  # obstacles in range: the forces enter
+    assert_close(out, rigid.dq, 1e-5)
+
+
 @pytest.mark.slow
 def test_singular_pose_and_degenerate_cloud_give_finite_command_and_gradient():
     sc = ij.load_scenario("static1-compact")

@@ -26,6 +26,12 @@ from ..world.skin import SkinList, build_skin, moved
 # points (measured on 2 CPU cores, the same commands: 16-192 points 105-122 us per public
 # command, padded to 256 ~87 us; docs/benchmarks.md).
 MIN_COMMAND_SLOTS = 256
+# A posed template (block structure) of fewer slots than this is read by the command as a plain
+# cloud: for one command the rigid path's per-block work costs more than it saves there
+# (measured on 2 CPU cores, the same commands: 96 slots 118-123 -> 89-92 us per public command,
+# 1,024 slots 144-156 -> 124-125 us; equal at 2,048; the rigid path 16-43 % quicker from 3,072;
+# docs/benchmarks.md). Agent batches keep the rigid path at every size.
+RIGID_MIN_SLOTS = 2048
 
 REACTIVE_METHODS = {
     "apf": "Khatib's artificial potential field (repulsion from each obstacle's closest point)",
@@ -194,6 +200,8 @@ class Controller:
             # NaN/inf at masked-out points are allowed (e.g. a depth image's holes): zeroed
             # once per cloud, so that no 0 x NaN reaches the forces
             clean = _zero_masked(cloud) if flags[3] else cloud
+            if 1 < clean.block and cap < RIGID_MIN_SLOTS:
+                clean = clean.replace(block=1, block_offset=None, block_origin=None)
             if cap < MIN_COMMAND_SLOTS and clean.block == 1:
                 clean = padded(clean, MIN_COMMAND_SLOTS)
         # held: no identity reuse
