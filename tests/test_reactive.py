@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 
 import jax
@@ -123,6 +124,15 @@ def test_limit_command_respects_velocity_and_position_limits():
     assert_close(out, [0.1, -0.5], 1e-9)  # joint 0 stops at its upper limit
 
 
+def _pure_command(params, model, sc, q, dq, cloud):
+    """The pure law's command (no fallback) in the model's dtype: the Controller's reference."""
+    dtype = model.dtype
+    f = functools.partial(jnp.asarray, dtype=dtype)
+    return control_command(
+        params, model, f(q), f(dq), cloud, f(sc.goal_pos), f(sc.goal_rot), f(0.0)
+    )
+
+
 def test_controller_pads_small_clouds_into_one_program():
     """Clouds of fewer than MIN_COMMAND_SLOTS points are padded with masked-out slots: the
     command equals the pure law on the cloud as given, and clouds of 16 and 64 points (and an
@@ -148,12 +158,7 @@ def test_controller_pads_small_clouds_into_one_program():
             valid=posed.valid[keep],
         )
         assert cloud.capacity < MIN_COMMAND_SLOTS
-        dtype = world.model.dtype
-        pure = control_command(
-            params, world.model, jnp.asarray(q, dtype), jnp.asarray(dq, dtype), cloud,
-            jnp.asarray(sc.goal_pos, dtype), jnp.asarray(sc.goal_rot, dtype),
-            jnp.asarray(0.0, dtype),
-        )  # fmt: skip
+        pure = _pure_command(params, world.model, sc, q, dq, cloud)
         out = ctrl.command(q, dq, cloud)
         assert np.abs(pure.dq).max() > 0.05  # the cloud is in range: a real command
         assert_close(out, pure.dq, 1e-6)
@@ -176,14 +181,9 @@ def test_controller_reads_small_posed_templates_as_plain_clouds():
     field = np.random.default_rng(0).normal(size=params.field.shape)
     params = params.replace(field=jnp.asarray(field, params.field.dtype))
     ctrl = Controller(world.model, params, sc.goal_pos, sc.goal_rot)
-    dtype = world.model.dtype
     q = np.asarray(sc.q_start, float)
     dq = np.linspace(-0.2, 0.2, 7)
-    rigid = control_command(
-        params, world.model, jnp.asarray(q, dtype), jnp.asarray(dq, dtype), posed,
-        jnp.asarray(sc.goal_pos, dtype), jnp.asarray(sc.goal_rot, dtype),
-        jnp.asarray(0.0, dtype),
-    )  # fmt: skip
+    rigid = _pure_command(params, world.model, sc, q, dq, posed)
     out = ctrl.command(q, dq, posed)
     assert ctrl._clean_cloud[1].block == 1
     assert np.abs(rigid.f_cp).max() > 1e-3  # obstacles in range: the forces enter
