@@ -422,7 +422,9 @@ def test_continued_predictions_go_on_where_they_ended(static1):
     np.testing.assert_allclose(ev2.offset[:2], h * cfg.agent_dt - cfg.period, atol=1e-12)
     w = pool.weights
     for i in range(2):
-        assert_close(ev2.ee_pos[i, 0], ev1.ee_pos[i, -1], 1e-9)
+        # the same state's end effector from two compiled kinematics (the loop's and the final
+        # state's): equal up to float32 rounding (one ulp, 3e-8 m, on an AVX-512 CPU)
+        assert_close(ev2.ee_pos[i, 0], ev1.ee_pos[i, -1], 1e-6)
         agent = pool.slots[i]
         _, long = predict(agent.params, state, world, 2 * h)
         assert agent.prediction.steps == 2 * h and not agent.prediction.done

@@ -119,8 +119,10 @@ def test_controller_with_kept_lists_gives_the_gathering_command(method):
         if t == steps // 2:  # a NaN q is refused by name and leaves no list behind it
             with pytest.raises(ValueError, match="joint positions q"):
                 kept.command(q * np.nan, dq, cloud, index=index)
+        # float32 sums in another order (kept slots vs gathered candidates): 2.4e-5 rad/s seen
+        # on an AVX-512 CPU, where XLA vectorises the sums differently
         assert_close(
-            kept.command(q, dq, cloud, index=index), every.command(q, dq, cloud, index=index), 2e-5
+            kept.command(q, dq, cloud, index=index), every.command(q, dq, cloud, index=index), 1e-4
         )
     assert 2 <= kept.rebuilds < steps // 2 and every.rebuilds == 0
     assert kept._slots >= int(np.max(np.asarray(kept._skin[1].count)))
