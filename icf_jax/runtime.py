@@ -31,8 +31,10 @@ per command (0.075 ms with one worker against 0.10-0.13 ms with two, 1000 cloud 
   backend, so the backend is started while this thread is pinned to one core, and the affinity
   is restored at once, for this thread and for the threads the backend started meanwhile.
   Computations then run on the calling thread, on whichever core the OS gives it; threads
-  started later (the planner's) keep every core. Batched agent rollouts lose
-  nothing measurable by it (16 agents x 40 steps x 1000 points: 105 vs 103 ms).
+  started later (the planner's) keep every core. Batched agent rollouts lose nothing
+  measurable by the one worker (16 agents x 40 steps x 1000 points: 105 vs 103 ms).
+  :func:`with_caller_core` (called by ``Controller.command``) keeps that worker on the
+  caller's core, for the programs that XLA still hands work to it.
 
 It also keeps compiled programs on disk (:func:`configure_compilation_cache`): a scene's
 programs take 20-90 s to compile on a 2-core CPU, and a later ``icf run``, benchmark worker or
@@ -45,7 +47,10 @@ the CPU backend starts; a later call raises); ``icf run``, ``icf viz``, the benc
 
 from __future__ import annotations
 
+import ctypes
 import os
+from collections.abc import Callable
+from typing import Any
 
 import jax
 from jax._src import xla_bridge
@@ -65,7 +70,7 @@ LOW_LATENCY_XLA_FLAGS = (
     # library call of ~5 us
     "--xla_cpu_experimental_ynn_fusion_type=",
 )
-_state = {"configured": False}
+_state: dict[str, Any] = {"configured": False}
 
 
 def set_xla_flags() -> None:
@@ -132,7 +137,62 @@ def configure_low_latency() -> None:
                     os.sched_setaffinity(tid, cores)
                 except OSError:  # a thread that ended meanwhile
                     pass
+    _state["workers"] = _named(_threads() - before, "XLAEigen")
     _state["configured"] = True
+
+
+def with_caller_core() -> None:
+    """Keep XLA's intra-op worker on the core this thread runs on (:func:`configure_low_latency`
+    done; else nothing): the jitted call that follows then hands work to it on the same core.
+
+    XLA's CPU executor runs a program inline only when its kernels form a chain; otherwise it
+    gives the kernels that are ready together to its intra-op pool, even a pool of one worker,
+    and waits for them. Which programs do is an outcome of XLA's fusion and buffer assignment:
+    the command at 1,000 static shelf points did, at 250 it did not. Waking the worker on
+    another core and waiting for it cost ~50 us per command on a 2-core VM (1,000 points: 96.8
+    us per public command, with the worker on the caller's core 44.9 us; docs/benchmarks.md).
+    The worker is moved only when the caller has changed cores (one ``sched_getcpu`` per call
+    otherwise)."""
+    workers = _state.get("workers")
+    if not workers or _getcpu is None:
+        return
+    cpu = _getcpu()
+    if cpu == _state.get("worker_cpu") or cpu < 0:
+        return
+    for tid in workers:
+        try:
+            os.sched_setaffinity(tid, {cpu})
+        except OSError:  # the pool ended (interpreter exit)
+            pass
+    _state["worker_cpu"] = cpu
+
+
+def _named(tids: set[int], part: str) -> tuple[int, ...]:
+    """The threads among ``tids`` whose name contains ``part`` (Linux; empty elsewhere)."""
+    found = []
+    for tid in sorted(tids):
+        try:
+            with open(f"/proc/self/task/{tid}/comm") as f:
+                if part in f.read():
+                    found.append(tid)
+        except OSError:
+            pass
+    return tuple(found)
+
+
+def _libc_getcpu() -> Callable[[], int] | None:
+    """glibc's ``sched_getcpu`` (the vDSO: no system call), or None where there is none."""
+    try:
+        libc = ctypes.CDLL(None)
+        fn = libc.sched_getcpu
+    except (OSError, AttributeError):
+        return None
+    fn.restype = ctypes.c_int
+    fn.argtypes = []
+    return fn
+
+
+_getcpu = _libc_getcpu()
 
 
 def _threads() -> set[int]:

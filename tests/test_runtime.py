@@ -68,6 +68,41 @@ def test_work_runs_on_the_calling_thread_and_affinity_is_kept():
     assert result.returncode == 0, result.stdout + result.stderr
 
 
+def test_the_worker_follows_the_commanding_thread():
+    """XLA's intra-op worker is moved to the core of the thread that calls
+    ``Controller.command`` (``runtime.with_caller_core``), and follows it to another core; a
+    work hand-off then stays on one core."""
+    result = _python(
+        """
+        import os
+        import numpy as np
+        import icf_jax as ij
+        from icf_jax.control import make_params
+        from icf_jax.planners.reactive import Controller
+        from icf_jax.runtime import _named, _threads
+
+        ij.configure_low_latency()
+        workers = _named(_threads(), "XLAEigen")
+        assert workers, "no XLA intra-op worker found"
+        model = ij.panda()
+        points = np.random.default_rng(0).normal(size=(300, 3)) * 0.1 + [0.5, 0.0, 0.5]
+        cloud = ij.cloud_from_points(points, 512, cluster_radius=0.05)
+        params = make_params(model, 1, "cf-fixed")
+        ctrl = Controller(model, params, np.array([0.5, 0.0, 0.3]), np.eye(3))
+        all_cores = os.sched_getaffinity(0)
+        for core in sorted(all_cores)[:2]:
+            os.sched_setaffinity(0, {core})  # the caller on this core only
+            ctrl.command(np.asarray(ij.PANDA_HOME), np.zeros(7), cloud)
+            got = {t: os.sched_getaffinity(t) for t in workers}
+            assert all(a == {core} for a in got.values()), (core, got)
+        os.sched_setaffinity(0, all_cores)
+        print("ok", len(all_cores))
+        """
+    )
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert result.stdout.startswith("ok")
+
+
 def test_a_call_after_the_first_computation_raises():
     result = _python(
         """

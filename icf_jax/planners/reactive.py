@@ -17,6 +17,7 @@ import numpy as np
 from ..control import ControlParams, control_command, make_params
 from ..fields.heuristics import goal_heuristic
 from ..robot.kinematics import forward_kinematics
+from ..runtime import with_caller_core
 from ..world.cloud import COMPONENTS, PointCloud, as_rows, empty_cloud, from_rows, padded
 from ..world.neighbours import CloudIndex, fitted
 from ..world.scene import World, scene_cloud
@@ -160,6 +161,7 @@ class Controller:
             self._checked_index = None
         if index is not self._checked_index:
             self._check_index(cloud, index)
+        with_caller_core()  # XLA's worker on this thread's core (runtime.with_caller_core)
         if index is not None and self.skin > 0 and index.spec.radius >= self._reach + self.skin:
             out = self._skin_command(q, dq, index, bool(fallback))
         else:
