@@ -152,7 +152,8 @@ def with_caller_core() -> None:
     another core and waiting for it cost ~50 us per command on a 2-core VM (1,000 points: 96.8
     us per public command, with the worker on the caller's core 44.9 us; docs/benchmarks.md).
     The worker is moved only when the caller has changed cores (one ``sched_getcpu`` per call
-    otherwise)."""
+    otherwise). It serves the other threads' programs from that core too (e.g. a planner's
+    agent batches beside the control loop)."""
     workers = _state.get("workers")
     if not workers or _getcpu is None:
         return
