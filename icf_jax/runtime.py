@@ -149,8 +149,8 @@ def with_caller_core() -> None:
     gives the kernels that are ready together to its intra-op pool, even a pool of one worker,
     and waits for them. Which programs do is an outcome of XLA's fusion and buffer assignment:
     the command at 1,000 static shelf points did, at 250 it did not. Waking the worker on
-    another core and waiting for it cost ~50 us per command on a 2-core VM (1,000 points: 96.8
-    us per public command, with the worker on the caller's core 44.9 us; docs/benchmarks.md).
+    another core and waiting for it cost ~40-50 us per command on a 2-core VM (1,000 points:
+    78-97 us per public command before, 41 us with this; docs/benchmarks.md).
     The worker is moved only when the caller has changed cores (one ``sched_getcpu`` per call
     otherwise). It serves the other threads' programs from that core too (e.g. a planner's
     agent batches beside the control loop)."""
