@@ -33,8 +33,8 @@ per command (0.075 ms with one worker against 0.10-0.13 ms with two, 1000 cloud 
   Computations then run on the calling thread, on whichever core the OS gives it; threads
   started later (the planner's) keep every core. Batched agent rollouts lose nothing
   measurable by the one worker (16 agents x 40 steps x 1000 points: 105 vs 103 ms).
-  :func:`with_caller_core` (called by ``Controller.command``) keeps that worker on the
-  caller's core, for the programs that XLA still hands work to it.
+  :func:`with_caller_core` (called by ``Controller.command`` and the simulation loop) keeps
+  that worker on the caller's core, for the programs that XLA still hands work to it.
 
 It also keeps compiled programs on disk (:func:`configure_compilation_cache`): a scene's
 programs take 20-90 s to compile on a 2-core CPU, and a later ``icf run``, benchmark worker or

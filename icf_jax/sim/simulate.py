@@ -47,6 +47,7 @@ from ..planners.planner import Decision, FixedPlanner, Planner
 from ..planners.reactive import reactive_params
 from ..robot.kinematics import end_effector_position
 from ..robot.so3 import rotation_error
+from ..runtime import with_caller_core
 from ..world.camera import DepthSensor
 from ..world.mujoco_scene import Judge
 from ..world.scenarios import Scenario
@@ -370,6 +371,7 @@ class LockstepRun:
         if self.every and k and k % self.every == 0:
             self.decision = self.planner.update(self.state)
             self.params, self.state = _apply(self.state, self.decision)
+        with_caller_core()  # XLA's worker on this thread's core (runtime.with_caller_core)
         t0 = time.perf_counter()
         new_state, cmd, rot = jax.block_until_ready(_jit_step(self.params, self.state, self.world))
         self.loop.iters.append(time.perf_counter() - t0)
@@ -448,6 +450,7 @@ def _realtime(loop: RunRecorder, planner: Planner, params, state, world, n_steps
                 decision, latest["decision"] = latest["decision"], None
             if decision is not None:
                 params, state = _apply(state, decision)
+            with_caller_core()
             t0 = time.perf_counter()
             new_state, cmd, rot = jax.block_until_ready(_jit_step(params, state, world))
             loop.iters.append(time.perf_counter() - t0)
