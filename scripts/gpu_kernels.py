@@ -9,9 +9,10 @@ few device runs a session gets. It does not time anything: the profile on a devi
 iteration left 4,096 agents x 1,000 points as fast as before on an H200 (docs/benchmarks.md,
 2026-12-24, tenth session).
 
-Needs JAX's CUDA plugin of this jaxlib's version (``pip install
-"jax-cuda13-plugin[with-cuda]==$(python -c 'import jaxlib; print(jaxlib.__version__)')"``, in a
-separate environment: with it installed, JAX looks for a GPU at every start). Writes a section
+Needs JAX's CUDA plugin of this jaxlib's version (the ``gpu-aot`` extra, pinned: ``pip install
+-c constraints.txt -e '.[gpu-aot]' "jax-cuda13-plugin==$(python -c 'import jaxlib;
+print(jaxlib.__version__)')"``), in an environment of its own: with it installed, JAX looks for
+a GPU at every start. Writes a section
 of docs/benchmarks.md (``--no-write``: print only).
 
     python scripts/gpu_kernels.py [--agents 4096] [--points 1000] [--steps 200] [--unroll 4]
