@@ -7,7 +7,10 @@ step's code can be checked for what it does to the GPU program on the 2-core VM,
 few device runs a session gets. It does not time anything: the profile on a device
 (``scripts/profile_agents.py``) does. A count is not a time: 19 fewer of 165 kernels per loop
 iteration left 4,096 agents x 1,000 points as fast as before on an H200 (docs/benchmarks.md,
-2026-12-24, tenth session).
+2026-12-24, tenth session). It also counts the PTX instructions of one thread of the pair
+kernel (``fields.pair_kernel``), by opcode, from XLA's dump of the program: that kernel is
+about 45 % of a step on an H200, where it issues about 70 % of the instructions the GPU could
+(docs/benchmarks.md, eleventh session), so fewer instructions per pair is what speeds it up.
 
 Needs JAX's CUDA plugin of this jaxlib's version (the ``gpu-aot`` extra, pinned: ``pip install
 -c constraints.txt -e '.[gpu-aot]' "jax-cuda13-plugin==$(python -c 'import jaxlib;
@@ -25,10 +28,18 @@ import os
 # before JAX starts: no device to look for, and no driver whose version the plugin could check
 os.environ["CUDA_VISIBLE_DEVICES"] = "-1"
 os.environ["JAX_SKIP_CUDA_CONSTRAINTS_CHECK"] = "1"
+# and XLA's dump of the program (its PTX, for the pair kernel's instruction census)
+import tempfile  # noqa: E402
+
+DUMP = tempfile.mkdtemp(prefix="icf_gpu_kernels_")
+os.environ["XLA_FLAGS"] = " ".join(
+    [os.environ.get("XLA_FLAGS", ""), f"--xla_dump_to={DUMP}", "--xla_dump_hlo_module_re=predict"]
+)
 
 import argparse  # noqa: E402
 import collections  # noqa: E402
 import re  # noqa: E402
+import shutil  # noqa: E402
 import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -133,6 +144,31 @@ def body_kernels(hlo: str, trip_count: int) -> list[tuple[str, str, str]]:
     return rows
 
 
+PAIR_KERNEL = "rigid_block_sums"  # the Pallas kernel's name (fields.pair_kernel)
+
+
+def ptx_census(dump: str, kernel: str) -> collections.Counter[str]:
+    """Instructions of ``kernel`` in XLA's PTX dump, per thread, by opcode (the name before
+    its first dot; ``@%p`` predicates dropped): the kernel's loop over its pairs is unrolled,
+    so this is the work of one thread of one program, before the PTX assembler."""
+    for path in sorted(Path(dump).glob("*.ptx")):
+        text = path.read_text()
+        start = text.find(f".entry {kernel}(")
+        if start < 0:
+            continue
+        end = text.find("\n}", start)
+        body = text[text.find("{", start) : end]
+        ops: collections.Counter[str] = collections.Counter()
+        for line in body.splitlines():
+            words = line.split()
+            if words and words[0].startswith("@"):
+                words = words[1:]
+            if words and words[0][0].isalpha() and not words[0].startswith("$"):
+                ops[words[0].split(".")[0].rstrip(";")] += 1
+        return ops
+    raise SystemExit(f"no PTX of the kernel {kernel!r} in XLA's dump ({dump})")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--agents", type=int, default=4096)
@@ -184,12 +220,21 @@ def main() -> None:
     print(head)
     for name, shape, label in rows:
         print(f"  {name:<40} {shape:<48} {label}")
+    ops = ptx_census(DUMP, PAIR_KERNEL)
+    shutil.rmtree(DUMP, ignore_errors=True)
+    census = (
+        f"The pair kernel `{PAIR_KERNEL}` in XLA's PTX: {sum(ops.values())} instructions per "
+        "thread (one thread of one (agent, block) program, before the PTX assembler): "
+        + ", ".join(f"{op} {n}" for op, n in ops.most_common())
+        + "."
+    )
+    print(census)
     if args.no_write:
         return
     lines = ["| kernels per loop iteration | icf_jax line |", "|---:|---|"]
     lines += [f"| {n} | `{label}` |" for label, n in per_source.most_common()]
     body = "\n".join(["### GPU kernels of an agent step, counted without a GPU", "", head, "",
-                      *lines])  # fmt: skip
+                      census, "", *lines])  # fmt: skip
     update_section(DOCS, "gpu-kernels", body, "Benchmarks")
     print(f"wrote {DOCS}")
 

@@ -22,7 +22,11 @@ slots) with blocks of 128 1.425e7 agent-steps/s, (slots, control points) with bl
 program (cross-warp reductions; slower than XLA in a whole benchmark), two warps with the
 transposed tile (1.21e7), one program per agent looping over its blocks (468 us: too few warps
 to hide latency), several agents per program (1.9-7.5 ms: register spills), the slots as
-(4, 32) per control point (9.9e6).
+(4, 32) per control point (9.9e6); 2 or 4 of an agent's blocks in turn per program (no change),
+and one program per agent for the whole rigid force path, the per-block terms and their sums
+over the blocks in registers (4,096 agents 1.77-1.79e7 -> 1.72-1.75e7, 64 agents -26 %;
+eleventh session). The kernel issues ~70 % of the instructions an H200 could (its PTX per thread:
+``scripts/gpu_kernels.py``), so its time follows its instructions per pair.
 
 The points enter as their offsets from their block's origin (``PointCloud.block_offset``, the
 template's local points: one array for every agent) and each control point as its offset from
