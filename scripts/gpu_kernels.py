@@ -28,10 +28,14 @@ import os
 # before JAX starts: no device to look for, and no driver whose version the plugin could check
 os.environ["CUDA_VISIBLE_DEVICES"] = "-1"
 os.environ["JAX_SKIP_CUDA_CONSTRAINTS_CHECK"] = "1"
-# and XLA's dump of the program (its PTX, for the pair kernel's instruction census)
+# and XLA's dump of the program (its PTX, for the pair kernel's instruction census), removed
+# at exit however the script ends
+import atexit  # noqa: E402
+import shutil  # noqa: E402
 import tempfile  # noqa: E402
 
 DUMP = tempfile.mkdtemp(prefix="icf_gpu_kernels_")
+atexit.register(shutil.rmtree, DUMP, ignore_errors=True)
 os.environ["XLA_FLAGS"] = " ".join(
     [os.environ.get("XLA_FLAGS", ""), f"--xla_dump_to={DUMP}", "--xla_dump_hlo_module_re=predict"]
 )
@@ -39,7 +43,6 @@ os.environ["XLA_FLAGS"] = " ".join(
 import argparse  # noqa: E402
 import collections  # noqa: E402
 import re  # noqa: E402
-import shutil  # noqa: E402
 import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -221,7 +224,6 @@ def main() -> None:
     for name, shape, label in rows:
         print(f"  {name:<40} {shape:<48} {label}")
     ops = ptx_census(DUMP, PAIR_KERNEL)
-    shutil.rmtree(DUMP, ignore_errors=True)
     census = (
         f"The pair kernel `{PAIR_KERNEL}` in XLA's PTX: {sum(ops.values())} instructions per "
         "thread (one thread of one (agent, block) program, before the PTX assembler): "
