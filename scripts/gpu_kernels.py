@@ -7,10 +7,12 @@ step's code can be checked for what it does to the GPU program on the 2-core VM,
 few device runs a session gets. It does not time anything: the profile on a device
 (``scripts/profile_agents.py``) does. A count is not a time: 19 fewer of 165 kernels per loop
 iteration left 4,096 agents x 1,000 points as fast as before on an H200 (docs/benchmarks.md,
-2026-12-24, tenth session). It also counts the PTX instructions of one thread of the pair
-kernel (``fields.pair_kernel``), by opcode, from XLA's dump of the program: that kernel is
-about 45 % of a step on an H200, where it issues about 70 % of the instructions the GPU could
-(docs/benchmarks.md, eleventh session), so fewer instructions per pair is what speeds it up.
+2026-12-24, tenth session). It also counts the instructions of one thread of the pair kernel
+(``fields.pair_kernel``), by opcode: the PTX of XLA's dump of the program, and the machine
+code (SASS) ``ptxas`` makes of it, with its registers per thread (which bound how many of the
+kernel's one-warp programs an SM holds at once). That kernel is about 45 % of a step on an
+H200, where it issues about 70 % of the instructions the GPU could (docs/benchmarks.md,
+eleventh session), so fewer instructions per pair is what speeds it up.
 
 Needs JAX's CUDA plugin of this jaxlib's version (the ``gpu-aot`` extra, pinned: ``pip install
 -c constraints.txt -e '.[gpu-aot]' "jax-cuda13-plugin==$(python -c 'import jaxlib;
@@ -172,6 +174,48 @@ def ptx_census(dump: str, kernel: str) -> collections.Counter[str]:
     raise SystemExit(f"no PTX of the kernel {kernel!r} in XLA's dump ({dump})")
 
 
+def _cuda_tool(name: str) -> str | None:
+    """A CUDA binary (ptxas, cuobjdump) from NVIDIA's wheels in this environment, or PATH."""
+    import importlib.util
+
+    spec = importlib.util.find_spec("nvidia")
+    for root in [] if spec is None else list(spec.submodule_search_locations or []):
+        for path in sorted(Path(root).glob(f"*/bin/{name}")):
+            return str(path)
+    return shutil.which(name)
+
+
+def sass_census(dump: str, kernel: str) -> tuple[collections.Counter[str], int] | None:
+    """Machine instructions (SASS, sm_90a) of ``kernel``, by opcode, and its registers per
+    thread: XLA's PTX assembled with ``ptxas`` and listed with ``cuobjdump``, as the device's
+    driver would (None without the two tools: the ``gpu-aot`` extra brings them). What runs is
+    this, not the PTX: ``ptxas`` folds address arithmetic and drops the inline loads' moves."""
+    import subprocess
+
+    ptxas, cuobjdump = _cuda_tool("ptxas"), _cuda_tool("cuobjdump")
+    if ptxas is None or cuobjdump is None:
+        return None
+    source = next(
+        p for p in sorted(Path(dump).glob("*.ptx")) if f".entry {kernel}(" in p.read_text()
+    )
+    cubin = Path(dump) / "pair_kernel.cubin"
+    log = subprocess.run(
+        [ptxas, "-arch=sm_90a", "-O3", "-v", str(source), "-o", str(cubin)],
+        capture_output=True, text=True, check=True,
+    ).stderr  # fmt: skip
+    listing = subprocess.run(
+        [cuobjdump, "-sass", "-fun", kernel, str(cubin)], capture_output=True, text=True, check=True
+    ).stdout
+    ops: collections.Counter[str] = collections.Counter()
+    for line in listing.splitlines():
+        found = re.match(r"\s+/\*[0-9a-f]{4}\*/\s+(?:@!?U?P[0-9T]+\s+)?([A-Z][A-Z0-9_]*)", line)
+        if found:
+            ops[found.group(1)] += 1
+    block = log[log.find(f"entry function '{kernel}'") :]
+    registers = re.search(r"Used (\d+) registers", block)
+    return ops, int(registers.group(1)) if registers else -1
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--agents", type=int, default=4096)
@@ -230,6 +274,15 @@ def main() -> None:
         + ", ".join(f"{op} {n}" for op, n in ops.most_common())
         + "."
     )
+    sass = sass_census(DUMP, PAIR_KERNEL)
+    if sass is not None:
+        sass_ops, registers = sass
+        census += (
+            f" Assembled for sm_90a (`ptxas -O3`, listed by `cuobjdump -sass`): "
+            f"{sum(sass_ops.values())} machine instructions, {registers} registers per thread: "
+            + ", ".join(f"{op} {n}" for op, n in sass_ops.most_common(12))
+            + "."
+        )
     print(census)
     if args.no_write:
         return
