@@ -11,7 +11,7 @@ import pytest
 from conftest import assert_close
 
 from icf_jax.fields import pair_kernel
-from icf_jax.fields.circular import _rigid_sums, _rigid_sums_kernel, rigid_pair_terms
+from icf_jax.fields.circular import _rigid_sums, _rigid_sums_kernel, rigid_pair_weights
 from icf_jax.world.cloud import cloud_at, cloud_template
 from icf_jax.world.obstacles import Motion, Obstacle
 from icf_jax.world.primitives import stack_obstacles
@@ -54,7 +54,7 @@ def test_block_sums_match_numpy(k):
     f32 = [jnp.asarray(a, jnp.float32) for a in (offset, normal)]
     scalars = [jnp.float32(s) for s in (K_CF, D_RANGE, ALPHA, BETA)]
     sums, least, first = pair_kernel.block_sums(
-        rigid_pair_terms,
+        rigid_pair_weights,
         *f32,
         jnp.asarray(valid),
         jnp.asarray(y, jnp.float32),

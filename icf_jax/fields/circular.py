@@ -33,7 +33,7 @@ into their x, y, z components so that XLA fuses the per-point arithmetic into fe
 from __future__ import annotations
 
 from collections.abc import Callable
-from functools import reduce
+from functools import partial, reduce
 
 import jax
 import jax.numpy as jnp
@@ -59,6 +59,20 @@ def safe_norm(v: Float[Array, "... 3"]) -> Float[Array, " ..."]:
 def _sqrt0(sq: Array) -> Array:
     safe = jnp.where(sq > EPS * EPS, sq, 1.0)
     return jnp.where(sq > EPS * EPS, jnp.sqrt(safe), 0.0)
+
+
+def _inverse_norm(sq: Array) -> Array:
+    """1/|d| from sq = |d|^2, 0 where |d| <= EPS (a clamped rsqrt: finite gradients)."""
+    return jnp.where(sq > EPS * EPS, jax.lax.rsqrt(jnp.maximum(sq, EPS * EPS)), 0.0)
+
+
+def _clamped_inverse(sq: Array) -> Array:
+    """1/|d| from sq = |d|^2 clamped at EPS^2, without :func:`_inverse_norm`'s select: for the
+    GPU kernel's pairs, where a point at the control point (d = 0) fails the facing test
+    n . d < 0 anyway, so its weights are zero through the mask (two instructions fewer per
+    pair). The XLA loop keeps the select: without it XLA:CPU wrote |d|^2 out per pair and
+    step, (agents, control points, slots) floats, for the loop to read back."""
+    return jax.lax.rsqrt(jnp.maximum(sq, EPS * EPS))
 
 
 def safe_unit(v: Float[Array, "... 3"]) -> Float[Array, "... 3"]:
@@ -282,32 +296,43 @@ def _rigid_sums(
     y = _rows(x[:, None, :] - origin[None], column=True)  # control points from block origins
     d = _sub((rows[0], rows[1], rows[2]), y)  # (k, nb, m) components
     valid = cloud.valid.reshape(nb, m)
-    terms = rigid_pair_terms((rows[3], rows[4], rows[5]), d, valid, k_cf, d_range, alpha, beta)
+    n = (rows[3], rows[4], rows[5])
+    w_cf, w_d, used = rigid_pair_weights(n, d, valid, k_cf, d_range, alpha, beta)
+    terms = (*_scale(n, w_cf), *_scale(d, w_d), used)
     return sums_last(terms), _closest(cloud, x[0])  # sums per (control point, block)
 
 
-def rigid_pair_terms(
+def rigid_pair_weights(
     n: Vec,
     d: Vec,
-    valid: Array,
-    k_cf: Array,
+    valid: Array | bool,
+    k_cf: Array | float,
     d_range: Array,
     alpha: Array,
     beta: Array,
     amplitude: Callable[[Array, Array, Array], Array] = logistic,
-) -> tuple[Array, ...]:
-    """The rigid path's seven terms per (control point, point), summed over each block: n w_cf
-    (3 components), d w_d (3) and the mask; d = x_o - x, n the point's normal (components).
+    mul_add: Callable[[Array, Array, Array], Array] = lambda a, b, c: c + a * b,
+    inverse: Callable[[Array], Array] = _inverse_norm,
+) -> tuple[Array, Array, Array]:
+    """The rigid path's weights per (control point, point): w_cf and w_d, zero unless the
+    point is used, and whether it is (1 or 0); its seven sums over a block are those of n w_cf
+    (3 components), d w_d (3) and the mask (d = x_o - x, n the point's normal, components).
     One definition for the XLA loop and the GPU kernel (``fields.pair_kernel``, which passes
-    its own evaluation of the ``amplitude`` f(|d|))."""
-    sq = _dot(d, d)
-    inv = jnp.where(sq > EPS * EPS, jax.lax.rsqrt(jnp.maximum(sq, EPS * EPS)), 0.0)
+    its own evaluation of the ``amplitude`` f(|d|), of ``mul_add`` a b + c, one instruction
+    there, and of the ``inverse`` 1/|d| from |d|^2; the dot products' order of operations is
+    :func:`_dot`'s). One select of the mask serves both weights."""
+
+    def dot(a: Vec, b: Vec) -> Array:
+        return mul_add(a[2], b[2], mul_add(a[1], b[1], a[0] * b[0]))
+
+    sq = dot(d, d)
+    inv = inverse(sq)
     dist = sq * inv
-    mask = valid & (_dot(n, d) < 0.0) & (dist <= d_range)
-    maskf = mask.astype(d[0].dtype)
-    w_cf = maskf * k_cf * jnp.minimum(inv, 1.0 / MIN_DISTANCE)
-    w_d = maskf * amplitude(dist, alpha, beta) * inv  # a_i / |d_i|: sum w_d d = sum a d_hat
-    return (*_scale(n, w_cf), *_scale(d, w_d), maskf)
+    used = valid & (dot(n, d) < 0.0) & (dist <= d_range)
+    inv_used = jnp.where(used, inv, 0.0)
+    w_cf = k_cf * jnp.minimum(inv_used, 1.0 / MIN_DISTANCE)
+    w_d = amplitude(dist, alpha, beta) * inv_used  # a_i / |d_i|: sum w_d d = sum a d_hat
+    return w_cf, w_d, jnp.where(used, 1.0, 0.0).astype(d[0].dtype)
 
 
 @jax.custom_jvp
@@ -321,7 +346,7 @@ def _rigid_sums_kernel(
     assert cloud.block_offset is not None and cloud.block_origin is not None
     y = x[:, None, :] - cloud.block_origin[None, :, :]  # control points from each block's origin
     sums, least, first = pair_kernel.block_sums(
-        rigid_pair_terms,
+        partial(rigid_pair_weights, inverse=_clamped_inverse),
         cloud.block_offset.reshape(nb, m, 3),
         cloud.normals.reshape(nb, m, 3),
         cloud.valid.reshape(nb, m),
@@ -495,7 +520,7 @@ def _offsets(p: Vec, x: Vec) -> tuple[Vec, Array, Array]:
     """d = p - x (broadcast components), 1/|d| (0 at 0) and |d|."""
     d = _sub(p, x)
     sq = _dot(d, d)
-    inv = jnp.where(sq > EPS * EPS, jax.lax.rsqrt(jnp.maximum(sq, EPS * EPS)), 0.0)
+    inv = _inverse_norm(sq)
     return d, inv, sq * inv
 
 

@@ -11,22 +11,34 @@ pairs, sums and the closest-slot search in registers: 194 us for all three, 350 
 session); with the logistic weight through the approximate tanh 175 us (seventh session).
 
 Layout: one program per (agent, block), one warp each (Pallas' batching adds the agents to the
-grid), the pairs as a (slots, control points) tile summed over its first axis, blocks of 64
-slots (``world.cloud.GPU_BLOCK``). The likely reason for the orientation's gain: Triton spreads
-a tile's last axis over the warp's lanes, so as (control points, slots) each of the 7 x 8 sums
-is a reduction across lanes, and as (slots, control points) more of it stays in a lane's
-registers. H200, 4,096 agents x 1,000 points x 200 steps, variants compiled in one process and
-called in turn, two rounds (docs/benchmarks.md, 2026-12-24, ninth session): (control points,
-slots) with blocks of 128 1.425e7 agent-steps/s, (slots, control points) with blocks of 128
-1.655e7, of 64 1.76e7, of 32 1.51e7, of 256 7.0e6. Also measured and dropped: four warps per
-program (cross-warp reductions; slower than XLA in a whole benchmark), two warps with the
-transposed tile (1.21e7), one program per agent looping over its blocks (468 us: too few warps
-to hide latency), several agents per program (1.9-7.5 ms: register spills), the slots as
-(4, 32) per control point (9.9e6); 2 or 4 of an agent's blocks in turn per program (no change),
-and one program per agent for the whole rigid force path, the per-block terms and their sums
-over the blocks in registers (4,096 agents 1.77-1.79e7 -> 1.72-1.75e7, 64 agents -26 %;
-eleventh session). The kernel issues ~70 % of the instructions an H200 could (its PTX per thread:
-``scripts/gpu_kernels.py``), so its time follows its instructions per pair.
+grid), blocks of 64 slots (``world.cloud.GPU_BLOCK``). The program walks its block's slots in
+groups of 32 / kp (4 slots for 8 control points): each group is a (slots, control points) tile
+with one pair per lane, whose seven terms each lane adds to its running sums with fused
+multiply-adds; the sums are reduced across the lanes once, at the end. Written as one
+(slots, control points) tile reduced over its slots instead (the tenth session's kernel),
+Triton staged every slot's values through shared memory (112 loads per thread), rounded each
+product apart from the sum it enters, and held 156 registers per thread: 1,112 machine
+instructions per thread against 792 now, and 64 registers (``scripts/gpu_kernels.py``, which
+counts them without a GPU). H100, 4,096 agents x 1,000 points (``scripts/bench_agents.py``,
+the two codes alternately in one device run, twelfth session): 1.660e7 / 1.659e7 -> 1.910e7 /
+1.909e7 agent-steps/s, the kernel 68.5 us per step (it was 103 us on an H200); the same
+collision outcome for all 4,096 agents after 200 steps (docs/benchmarks.md).
+
+In compiled float32 kernels the sums' and dot products' multiply-adds go through :func:`_fma`
+(PTX ``fma.rn``; the interpreter and float64 take a b + c), since XLA's Triton pipeline emits
+every product and sum rounded on its own (``mul.rn``, ``add.rn``), which ``ptxas`` may not
+contract. Invalid slots are masked by zeroing their normals (n . d = 0 fails
+the facing test), and k_cf scales the sums, not each pair's weight.
+
+Earlier layouts, H200, 4,096 agents x 1,000 points x 200 steps (docs/benchmarks.md, ninth to
+eleventh sessions): the pairs as one (control points, slots) tile with blocks of 128 1.425e7
+agent-steps/s, as one (slots, control points) tile with blocks of 128 1.655e7, of 64 1.76e7,
+of 32 1.51e7, of 256 7.0e6. Also measured and dropped: four warps per program (cross-warp
+reductions), two warps with the transposed tile (1.21e7), one program per agent looping over
+its blocks (468 us: too few warps to hide latency), several agents per program (1.9-7.5 ms:
+register spills), the slots as (4, 32) per control point (9.9e6); 2 or 4 of an agent's blocks
+in turn per program (no change), and one program per agent for the whole rigid force path
+(4,096 agents 1.77-1.79e7 -> 1.72-1.75e7, 64 agents -26 %).
 
 The points enter as their offsets from their block's origin (``PointCloud.block_offset``, the
 template's local points: one array for every agent) and each control point as its offset from
@@ -70,11 +82,11 @@ def _pow2(n: int) -> int:
     return 1 << max(n - 1, 0).bit_length()
 
 
-PairTerms = Callable[..., tuple[Array, ...]]
+PairWeights = Callable[..., tuple[Array, Array, Array]]
 
 
 def block_sums(
-    terms: PairTerms,
+    weights: PairWeights,
     offset: Float[Array, "blocks slots 3"],
     normal: Float[Array, "blocks slots 3"],
     valid: Bool[Array, "blocks slots"],
@@ -85,28 +97,31 @@ def block_sums(
     beta: Array,
     interpret: bool = False,
 ) -> tuple[Float[Array, "7 k blocks"], Float[Array, " blocks"], Int[Array, " blocks"]]:
-    """Per (control point, block): the sums over the block's slots of the seven ``terms``
-    (``fields.circular.rigid_pair_terms``: n w_cf, d w_d, the mask) at d_i = offset_i - y; per
-    block: the first control point's least squared distance to a valid slot (inf if none) and
-    the first slot at it. ``interpret`` runs the kernel through Pallas' interpreter (any
-    backend)."""
+    """Per (control point, block): the seven sums over the block's slots of n w_cf, d w_d and
+    the mask, with the ``weights`` of ``fields.circular.rigid_pair_weights``, at d_i =
+    offset_i - y; per block: the first control point's least squared distance to a valid slot
+    (inf if none) and the first slot at it. ``interpret`` runs the kernel through Pallas'
+    interpreter (any backend)."""
     nb, m, _ = offset.shape
     k = y.shape[0]
     kp = _pow2(k)  # control points padded to a power of two, far away (no point in range)
     far = jnp.full((kp - k, nb, 3), 1e6, y.dtype)
     ys = jnp.transpose(jnp.concatenate([y, far]), (2, 1, 0))  # (3, blocks, kp)
     p = jnp.moveaxis(offset, -1, 0)  # (3, blocks, slots)
-    n = jnp.moveaxis(normal, -1, 0)
+    # zero normals at invalid slots: n . d = 0 fails the facing test, so the pairs need no mask
+    n = jnp.moveaxis(jnp.where(valid[..., None], normal, 0.0), -1, 0)
     scalars = jnp.stack([k_cf, d_range, alpha, beta]).astype(y.dtype)
     from jax.experimental import pallas as pl  # here: an import of ~0.1 s, for GPUs only
     from jax.experimental.pallas import triton as pl_triton
 
     # the logistic weight as 1/2 (1 + tanh) with the hardware's approximate tanh (one
     # instruction; float32 only) where compiled; the interpreter has no inline assembly
+    mul_add = _plain_mul_add
     if not interpret and y.dtype == jnp.float32:
-        terms = functools.partial(terms, amplitude=_approx_logistic)
+        weights = functools.partial(weights, amplitude=_approx_logistic, mul_add=_fma)
+        mul_add = _fma
     sums, least, first = pl.pallas_call(
-        functools.partial(_kernel, terms),
+        functools.partial(_kernel, weights, mul_add),
         out_shape=(
             jax.ShapeDtypeStruct((SUMS + 1, nb, kp), y.dtype),
             jax.ShapeDtypeStruct((nb, kp), y.dtype),
@@ -139,18 +154,59 @@ def _approx_logistic(s: Array, alpha: Array, beta: Array) -> Array:
     outcomes in docs/benchmarks.md, 2026-12-24, seventh session)."""
     from jax.experimental.pallas import triton as pl_triton
 
-    return 0.5 + 0.5 * pl_triton.approx_tanh(alpha - beta * s)
+    return _fma(0.5, pl_triton.approx_tanh(_fma(-beta, s, alpha)), 0.5)
 
 
-def _kernel(terms, p_ref, n_ref, v_ref, y_ref, s_ref, sums_ref, least_ref, first_ref) -> None:
-    """One agent's block: (slots, kp) pairs, reduced over the slots (axis 0: see the module's
-    "Layout")."""
+def _plain_mul_add(a: Array, b: Array, c: Array) -> Array:
+    return c + a * b
+
+
+def _fma(a: Array | float, b: Array | float, c: Array | float) -> Array:
+    """a b + c as one fused multiply-add (PTX ``fma.rn.f32``; float32 only). The Triton
+    pipeline of XLA emits every product and sum rounded on its own (``mul.rn``, ``add.rn``),
+    which the PTX assembler may not contract: two instructions where one does."""
+    from jax.experimental.pallas import triton as pl_triton
+
+    shape = jnp.broadcast_shapes(*(jnp.shape(v) for v in (a, b, c)))
+    args = [jnp.broadcast_to(jnp.asarray(v, jnp.float32), shape) for v in (a, b, c)]
+    [out] = pl_triton.elementwise_inline_asm(
+        "fma.rn.f32 $0, $1, $2, $3;",
+        args=args,
+        constraints="=f,f,f,f",
+        pack=1,
+        result_shape_dtypes=[jax.ShapeDtypeStruct(shape, jnp.float32)],
+    )
+    return out
+
+
+def _kernel(
+    weights, mul_add, p_ref, n_ref, v_ref, y_ref, s_ref, sums_ref, least_ref, first_ref
+) -> None:
+    """One agent's block: the slots taken in groups, each group's (slots, kp) pairs one per
+    lane, the seven sums accumulated per lane and reduced across the lanes at the end (see the
+    module's "Layout")."""
     k_cf, d_range, alpha, beta = (s_ref[i] for i in range(4))
-    n = tuple(n_ref[c, :][:, None] for c in range(3))  # (slots, 1)
-    valid = v_ref[:][:, None] > 0.5
-    d = tuple(p_ref[c, :][:, None] - y_ref[c, :][None, :] for c in range(3))  # (slots, kp)
-    for i, term in enumerate(terms(n, d, valid, k_cf, d_range, alpha, beta)):
-        sums_ref[i, :] = jnp.sum(term, axis=0)
+    m, kp = p_ref.shape[-1], y_ref.shape[-1]
+    group = min(m, max(1, 32 * NUM_WARPS // kp))  # slots per group: one pair per lane
+    y = tuple(y_ref[c, :][None, :] for c in range(3))  # (1, kp)
+    acc: list[Array] = []
+    for start in range(0, m, group):  # unrolled: m / group groups
+        rows = slice(start, start + group)
+        n = tuple(n_ref[c, rows][:, None] for c in range(3))  # (group, 1)
+        d = tuple(p_ref[c, rows][:, None] - y[c] for c in range(3))  # (group, kp)
+        # normals are zero at invalid slots (n . d = 0 fails the facing test); k_cf, one per
+        # agent, scales the sums of n w_cf below instead of every pair's weight
+        w_cf, w_d, used = weights(n, d, True, 1.0, d_range, alpha, beta)
+        products = (n[0], n[1], n[2], d[0], d[1], d[2])
+        pair_weights = (w_cf,) * 3 + (w_d,) * 3
+        if not acc:
+            acc = [a * w for a, w in zip(products, pair_weights, strict=True)] + [used]
+        else:
+            acc = [
+                mul_add(a, w, s) for a, w, s in zip(products, pair_weights, acc[:6], strict=True)
+            ] + [acc[6] + used]
+    for i, total in enumerate(acc):
+        sums_ref[i, :] = jnp.sum(total, axis=0) * (k_cf if i < 3 else 1.0)
     sums_ref[SUMS, :] = jnp.zeros_like(sums_ref[0, :])  # padding row: Triton tiles are 2^n
     # the closest valid slot to the first control point only (the others' are not needed)
     d0 = tuple(p_ref[c, :] - y_ref[c, 0] for c in range(3))  # (slots,)
