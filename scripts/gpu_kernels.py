@@ -152,26 +152,29 @@ def body_kernels(hlo: str, trip_count: int) -> list[tuple[str, str, str]]:
 PAIR_KERNEL = "rigid_block_sums"  # the Pallas kernel's name (fields.pair_kernel)
 
 
+def kernel_ptx(dump: str, kernel: str) -> Path:
+    """The file of XLA's PTX dump that defines ``kernel``."""
+    for path in sorted(Path(dump).glob("*.ptx")):
+        if f".entry {kernel}(" in path.read_text():
+            return path
+    raise SystemExit(f"no PTX of the kernel {kernel!r} in XLA's dump ({dump})")
+
+
 def ptx_census(dump: str, kernel: str) -> collections.Counter[str]:
     """Instructions of ``kernel`` in XLA's PTX dump, per thread, by opcode (the name before
     its first dot; ``@%p`` predicates dropped): the kernel's loop over its pairs is unrolled,
     so this is the work of one thread of one program, before the PTX assembler."""
-    for path in sorted(Path(dump).glob("*.ptx")):
-        text = path.read_text()
-        start = text.find(f".entry {kernel}(")
-        if start < 0:
-            continue
-        end = text.find("\n}", start)
-        body = text[text.find("{", start) : end]
-        ops: collections.Counter[str] = collections.Counter()
-        for line in body.splitlines():
-            words = line.split()
-            if words and words[0].startswith("@"):
-                words = words[1:]
-            if words and words[0][0].isalpha() and not words[0].startswith("$"):
-                ops[words[0].split(".")[0].rstrip(";")] += 1
-        return ops
-    raise SystemExit(f"no PTX of the kernel {kernel!r} in XLA's dump ({dump})")
+    text = kernel_ptx(dump, kernel).read_text()
+    start = text.find(f".entry {kernel}(")
+    body = text[text.find("{", start) : text.find("\n}", start)]
+    ops: collections.Counter[str] = collections.Counter()
+    for line in body.splitlines():
+        words = line.split()
+        if words and words[0].startswith("@"):
+            words = words[1:]
+        if words and words[0][0].isalpha() and not words[0].startswith("$"):
+            ops[words[0].split(".")[0].rstrip(";")] += 1
+    return ops
 
 
 def _cuda_tool(name: str) -> str | None:
@@ -195,9 +198,7 @@ def sass_census(dump: str, kernel: str) -> tuple[collections.Counter[str], int] 
     ptxas, cuobjdump = _cuda_tool("ptxas"), _cuda_tool("cuobjdump")
     if ptxas is None or cuobjdump is None:
         return None
-    source = next(
-        p for p in sorted(Path(dump).glob("*.ptx")) if f".entry {kernel}(" in p.read_text()
-    )
+    source = kernel_ptx(dump, kernel)
     cubin = Path(dump) / "pair_kernel.cubin"
     log = subprocess.run(
         [ptxas, "-arch=sm_90a", "-O3", "-v", str(source), "-o", str(cubin)],
