@@ -165,11 +165,13 @@ def obstacle_states(
 def _distance(shape: Array, size: Array, pos: Array, rot: Array, point: Array) -> Array:
     """Signed distance of ``point`` to a primitive, broadcast over leading axes: the shape's
     entry of ``shapes.SHAPES`` on rot^T (point - pos), written as multiply-adds (a 3x3 product
-    per pair would be a dot kernel of its own, unfused)."""
-    d = point - pos
-    local = jnp.stack(
-        [sum(rot[..., k, i] * d[..., k] for k in range(3)) for i in range(3)], axis=-1
-    )
+    per pair would be a dot kernel of its own, unfused) of point - pos's components, each
+    formed on its own: formed as one (..., 3) difference and sliced, it kept XLA's GPU compiler
+    from fusing the distances into the reduction that takes their minimum, and every (agent,
+    step, obstacle, sphere) distance's terms were written out and read back
+    (docs/benchmarks.md)."""
+    d = [point[..., k] - pos[..., k] for k in range(3)]
+    local = jnp.stack([sum(rot[..., k, i] * d[k] for k in range(3)) for i in range(3)], axis=-1)
     cases = [SHAPES[name].distance(jnp, local, size) for name in SHAPE_NAMES]
     return jnp.select([shape == i for i in range(len(SHAPE_NAMES))], cases, cases[-1])
 
