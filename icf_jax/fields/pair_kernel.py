@@ -38,7 +38,9 @@ reductions), two warps with the transposed tile (1.21e7), one program per agent 
 its blocks (468 us: too few warps to hide latency), several agents per program (1.9-7.5 ms:
 register spills), the slots as (4, 32) per control point (9.9e6); 2 or 4 of an agent's blocks
 in turn per program (no change), and one program per agent for the whole rigid force path
-(4,096 agents 1.77-1.79e7 -> 1.72-1.75e7, 64 agents -26 %).
+(4,096 agents 1.77-1.79e7 -> 1.72-1.75e7, 64 agents -26 %; again with this kernel's 64
+registers, H100, thirteenth session: 64 agents -32 %, and its 4,096-agent runs did not finish
+in 70 s).
 
 The points enter as their offsets from their block's origin (``PointCloud.block_offset``, the
 template's local points: one array for every agent) and each control point as its offset from
