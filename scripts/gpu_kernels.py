@@ -7,10 +7,13 @@ step's code can be checked for what it does to the GPU program on the 2-core VM,
 few device runs a session gets. It does not time anything: the profile on a device
 (``scripts/profile_agents.py``) does. A count is not a time: 19 fewer of 165 kernels per loop
 iteration left 4,096 agents x 1,000 points as fast as before on an H200 (docs/benchmarks.md,
-2026-12-24, tenth session). It also counts the instructions of one thread of the pair kernel
-(``fields.pair_kernel``), by opcode: the PTX of XLA's dump of the program, and the machine
-code (SASS) ``ptxas`` makes of it, with its registers per thread (which bound how many of the
-kernel's one-warp programs an SM holds at once). That kernel is about 45 % of a step on an
+2026-12-24, tenth session). It also sums what the kernels outside the loop write (before the
+rollout and after it, e.g. the record's exact distances: 5.5 GB at 4,096 agents until their
+distances fused into their minimum, 1.1 GB since; thirteenth session). It also counts the
+instructions of one thread of the pair kernel (``fields.pair_kernel``), by opcode: the PTX of
+XLA's dump of the program, and the machine code (SASS) ``ptxas`` makes of it, with its
+registers per thread (which bound how many of the kernel's one-warp programs an SM holds at
+once). That kernel is about 45 % of a step on an
 H200, where it issues about 70 % of the instructions the GPU could (docs/benchmarks.md,
 eleventh session), so fewer instructions per pair is what speeds it up.
 
@@ -149,6 +152,37 @@ def body_kernels(hlo: str, trip_count: int) -> list[tuple[str, str, str]]:
     return rows
 
 
+BYTES = {"f64": 8, "f32": 4, "s32": 4, "u32": 4, "f16": 2, "bf16": 2, "s8": 1, "u8": 1, "pred": 1}
+
+
+def _megabytes(shape: str) -> float:
+    """Bytes [MB] of an HLO result shape (an array, or a tuple of arrays)."""
+    total = 0
+    for dtype, dims in re.findall(r"([a-z]+[0-9]*)\[([0-9,]*)\]", shape):
+        n = 1
+        for d in filter(None, dims.split(",")):
+            n *= int(d)
+        total += n * BYTES.get(dtype, 4)
+    return total / 1e6
+
+
+def entry_kernels(hlo: str) -> list[tuple[str, float, str]]:
+    """(kernel, MB it writes, source) of every kernel outside the loops (the program's entry
+    computation: before the rollout and after it, e.g. the record's exact distances)."""
+    entry = hlo[hlo.index("\nENTRY ") :]
+    entry = entry[: entry.index("\n}")]
+    where = sources(hlo)
+    rows = []
+    for line in entry.splitlines()[1:]:
+        m = re.match(r"\s+(?:ROOT )?%([\w.\-]+) = (\(.*?\)|\S+) (fusion|custom-call)\(", line)
+        if m is None:
+            continue
+        frames = re.findall(r"stack_frame_id=(\d+)", line)
+        label = where.get(int(frames[-1]), "") if frames else ""
+        rows.append((m.group(1), _megabytes(m.group(2)), label))
+    return rows
+
+
 PAIR_KERNEL = "rigid_block_sums"  # the Pallas kernel's name (fields.pair_kernel)
 
 
@@ -268,6 +302,14 @@ def main() -> None:
     print(head)
     for name, shape, label in rows:
         print(f"  {name:<40} {shape:<48} {label}")
+    outside = entry_kernels(hlo)
+    largest = max(outside, key=lambda r: r[1])
+    beyond = (
+        f"Outside the loop: {len(outside)} kernels writing {sum(r[1] for r in outside):,.0f} MB"
+        f" in all, the largest {largest[1]:,.0f} MB (`{largest[2]}`)."
+    )
+    print(beyond)
+    head += " " + beyond
     ops = ptx_census(DUMP, PAIR_KERNEL)
     census = (
         f"The pair kernel `{PAIR_KERNEL}` in XLA's PTX: {sum(ops.values())} instructions per "
