@@ -98,7 +98,7 @@ def test_cloud_capacity_padding_and_motion_without_recompile():
             ),
         ),
     ]
-    template = cloud_template(moving, 0.03, capacity=2000)
+    template = cloud_template(moving, 0.03, capacity=2048)
     obs = stack_obstacles(moving, capacity=4)
     traces = []
 
@@ -109,7 +109,7 @@ def test_cloud_capacity_padding_and_motion_without_recompile():
 
     for t in (0.25, 0.5, 1.7, 2.9, 4.0):  # not on waypoint times (velocity jumps there)
         cloud = at(template, obs, t)
-        assert cloud.points.shape == (2000, 3)
+        assert cloud.points.shape == (2048, 3)
         valid = np.asarray(cloud.valid)
         ids = np.asarray(cloud.obstacle_id)[valid]
         for i, ob in enumerate(moving):
@@ -128,7 +128,7 @@ def test_cloud_capacity_padding_and_motion_without_recompile():
     assert len(traces) == 1
     # a different scene with the same capacities reuses the compilation too
     other = [Obstacle("sphere", (0.2,), (0.0, 0.5, 0.5))]
-    at(cloud_template(other, 0.05, capacity=2000), stack_obstacles(other, capacity=4), 0.0)
+    at(cloud_template(other, 0.05, capacity=2048), stack_obstacles(other, capacity=4), 0.0)
     assert len(traces) == 1
 
 

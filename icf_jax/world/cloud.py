@@ -66,11 +66,13 @@ class PointCloud(PyTree):
 # Slots per block of a template (one obstacle per block), by platform. Larger blocks make the
 # per-block sums of the rigid force path cheaper and waste more padding slots (up to a block
 # less one per obstacle). Measured (docs/benchmarks.md, "Rigid clouds"), 1,000 moving points:
-# on 2 CPU cores 16, 32 and 64 within the spread (38-39k agent-steps/s, 64 agents); on an H100
-# 4.3 / 6.6 / 8.0 / 9.2e6 agent-steps/s for 16 / 32 / 64 / 128 (4,096 agents): XLA's GPU
-# reduction over a row of 16 is slow. GPUs now sum the blocks in one kernel
-# (``fields.pair_kernel``), fastest with 64 (H200: 1.51 / 1.76 / 1.66e7 for 32 / 64 / 128).
-BLOCK = 16
+# on 2 CPU cores, 64 agents, 16 / 32 / 64 gave 65.6k / 85.3k / 84.5k agent-steps/s in one
+# process (2026-12-24, thirteenth session; within the spread when first measured, 38-39k, on
+# the code of then); on an H100 4.3 / 6.6 / 8.0 / 9.2e6 agent-steps/s for 16 / 32 / 64 / 128
+# (4,096 agents): XLA's GPU reduction over a row of 16 is slow. GPUs now sum the blocks in one
+# kernel (``fields.pair_kernel``), fastest with 64 (H200: 1.51 / 1.76 / 1.66e7 for 32 / 64 /
+# 128). On CPU 32 wastes half the padding of 64 at the same speed.
+BLOCK = 32
 GPU_BLOCK = 64
 
 
