@@ -13,9 +13,9 @@ distances fused into their minimum, 1.1 GB since; thirteenth session). It also c
 instructions of one thread of the pair kernel (``fields.pair_kernel``), by opcode: the PTX of
 XLA's dump of the program, and the machine code (SASS) ``ptxas`` makes of it, with its
 registers per thread (which bound how many of the kernel's one-warp programs an SM holds at
-once). That kernel is about 45 % of a step on an
-H200, where it issues about 70 % of the instructions the GPU could (docs/benchmarks.md,
-eleventh session), so fewer instructions per pair is what speeds it up.
+once). That kernel is about 45 % of a step on an H200, where it issues about 70 % of the
+instructions the GPU could (docs/benchmarks.md, eleventh session), so fewer instructions per
+pair is what speeds it up.
 
 Needs JAX's CUDA plugin of this jaxlib's version (the ``gpu-aot`` extra, pinned: ``pip install
 -c constraints.txt -e '.[gpu-aot]' "jax-cuda13-plugin==$(python -c 'import jaxlib;
