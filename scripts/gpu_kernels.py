@@ -123,33 +123,47 @@ def sources(hlo: str) -> dict[int, str]:
     return out
 
 
-def body_kernels(hlo: str, trip_count: int) -> list[tuple[str, str, str]]:
-    """(kernel, output shape, source) of every kernel in the body of the loop that runs
-    ``trip_count`` times."""
-    computations = {}
+def _computations(hlo: str) -> dict[str, str]:
+    """The compiled program's computations by name (``ENTRY`` for the entry computation)."""
+    out = {}
     for block in re.split(r"\n(?=%|ENTRY )", hlo):
         head = block.split("\n", 1)[0]
         if head.startswith("%"):
-            computations[head.split()[0][1:]] = block
-    loop = re.search(r'body=%([\w.\-]+)[^\n]*"known_trip_count":\{"n":"' + str(trip_count), hlo)
-    if loop is None:
-        raise SystemExit(f"no loop of {trip_count} iterations in the compiled program")
+            out[head.split()[0][1:]] = block
+        elif head.startswith("ENTRY "):
+            out["ENTRY"] = block
+    return out
+
+
+def _kernels(hlo: str, computation: str) -> list[tuple[str, str, str, str]]:
+    """(instruction, result shape, opcode, source) of every kernel a computation launches."""
+    computations = _computations(hlo)
     where = sources(hlo)
     rows = []
-    for line in computations[loop.group(1)].splitlines()[1:]:
+    for line in computations[computation].splitlines()[1:]:
         m = re.match(r"\s+(?:ROOT )?%([\w.\-]+) = (\(.*?\)|\S+) ([a-z\-]+)\(", line)
         if m is None or m.group(3) in NO_KERNEL:
             continue
-        name, shape, op = m.groups()
         called = re.search(r"calls=%([\w.\-]+)", line)
         # the fusion's last instruction with a source (a multi-output fusion's root is a tuple)
         inner = (
             computations[called.group(1)] if called and called.group(1) in computations else line
         )
         frames = re.findall(r"stack_frame_id=(\d+)", inner)
-        label = where.get(int(frames[-1]), "") if frames else ""
-        rows.append((name if op in ("fusion", "custom-call") else op, shape[:48], label))
+        rows.append((*m.groups(), where.get(int(frames[-1]), "") if frames else ""))
     return rows
+
+
+def body_kernels(hlo: str, trip_count: int) -> list[tuple[str, str, str]]:
+    """(kernel, output shape, source) of every kernel in the body of the loop that runs
+    ``trip_count`` times."""
+    loop = re.search(r'body=%([\w.\-]+)[^\n]*"known_trip_count":\{"n":"' + str(trip_count), hlo)
+    if loop is None:
+        raise SystemExit(f"no loop of {trip_count} iterations in the compiled program")
+    return [
+        (name if op in ("fusion", "custom-call") else op, shape[:48], label)
+        for name, shape, op, label in _kernels(hlo, loop.group(1))
+    ]
 
 
 BYTES = {"f64": 8, "f32": 4, "s32": 4, "u32": 4, "f16": 2, "bf16": 2, "s8": 1, "u8": 1, "pred": 1}
@@ -169,18 +183,11 @@ def _megabytes(shape: str) -> float:
 def entry_kernels(hlo: str) -> list[tuple[str, float, str]]:
     """(kernel, MB it writes, source) of every kernel outside the loops (the program's entry
     computation: before the rollout and after it, e.g. the record's exact distances)."""
-    entry = hlo[hlo.index("\nENTRY ") :]
-    entry = entry[: entry.index("\n}")]
-    where = sources(hlo)
-    rows = []
-    for line in entry.splitlines()[1:]:
-        m = re.match(r"\s+(?:ROOT )?%([\w.\-]+) = (\(.*?\)|\S+) (fusion|custom-call)\(", line)
-        if m is None:
-            continue
-        frames = re.findall(r"stack_frame_id=(\d+)", line)
-        label = where.get(int(frames[-1]), "") if frames else ""
-        rows.append((m.group(1), _megabytes(m.group(2)), label))
-    return rows
+    return [
+        (name, _megabytes(shape), label)
+        for name, shape, op, label in _kernels(hlo, "ENTRY")
+        if op in ("fusion", "custom-call")
+    ]
 
 
 PAIR_KERNEL = "rigid_block_sums"  # the Pallas kernel's name (fields.pair_kernel)
