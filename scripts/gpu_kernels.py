@@ -150,7 +150,8 @@ def _kernels(hlo: str, computation: str) -> list[tuple[str, str, str, str]]:
             computations[called.group(1)] if called and called.group(1) in computations else line
         )
         frames = re.findall(r"stack_frame_id=(\d+)", inner)
-        rows.append((*m.groups(), where.get(int(frames[-1]), "") if frames else ""))
+        name, shape, op = m.group(1), m.group(2), m.group(3)
+        rows.append((name, shape, op, where.get(int(frames[-1]), "") if frames else ""))
     return rows
 
 
