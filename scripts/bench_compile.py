@@ -51,7 +51,7 @@ def programs() -> dict:
     q = np.asarray(ij.PANDA_HOME + 0.1, np.float32)
     dq = np.linspace(-0.3, 0.3, 7).astype(np.float32)
     ctrl._check_cloud(scene_cloud(1000))  # the cloud the public call would pass on
-    command = (ctrl._fn, (q, dq, ctrl._clean_cloud, None, False))
+    command = (ctrl._fn, ctrl._call_args(ctrl._joints(q, dq)))
 
     world = snapshot_world(world_with_points(1000), jnp.float32(0.0))
     params, states = agents(world, 64)

@@ -352,7 +352,7 @@ def main() -> None:
         compile_s = time.perf_counter() - t0
         t_pub, _ = median_time(ctrl.command, args.reps, qn, dqn, cloud)
         # the jitted function the public command wraps, on the cloud as it keeps it
-        bare = (q, dq, ctrl._clean_cloud, None, False)
+        bare = ctrl._call_args(ctrl._joints(qn, dqn))
         fn = ctrl._fn
         got = np.asarray(fn(*bare))
         timed = lambda *x, f=fn: jax.block_until_ready(f(*x))  # noqa: E731

@@ -178,6 +178,13 @@ API_CASES = [
      "joint positions q [rad]: expected shape (7,), got (6,)"),
     ("q NaN", lambda c, cl, q: c.command(q * np.nan, np.zeros(7), cl),
      "joint positions q [rad] contains NaN/inf"),
+    # found through the command (an inf dq alone would be clipped to a finite command)
+    ("dq inf", lambda c, cl, q: c.command(q, np.full(7, np.inf), cl),
+     "joint velocities dq [rad/s] contains NaN/inf"),
+    ("dq NaN in a list", lambda c, cl, q: c.command(q, [0.0] * 6 + [np.nan], cl),
+     "joint velocities dq [rad/s] contains NaN/inf"),
+    ("q float64 overflow", lambda c, cl, q: c.command(q + 1e300, np.zeros(7), cl),
+     "joint positions q [rad] contains NaN/inf"),
     ("valid length", lambda c, cl, q: c.command(q, np.zeros(7), cl.replace(valid=cl.valid[:-1])),
      "cloud valid and obstacle_id must have shape (256,), got (255,)"),
     ("valid dtype", lambda c, cl, q: c.command(

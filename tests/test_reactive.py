@@ -185,7 +185,7 @@ def test_controller_reads_small_posed_templates_as_plain_clouds():
     dq = np.linspace(-0.2, 0.2, 7)
     rigid = _pure_command(params, world.model, sc, q, dq, posed)
     out = ctrl.command(q, dq, posed)
-    assert ctrl._clean_cloud[1].block == 1
+    assert ctrl._clean_cloud[2] == (posed.still, 1)  # (still, block): the plain layout
     assert np.abs(rigid.f_cp).max() > 1e-3  # obstacles in range: the forces enter
     assert_close(out, rigid.dq, 1e-5)
 

@@ -9,11 +9,13 @@
 from __future__ import annotations
 
 import functools
+import math
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._sums import total
 from ..control import ControlParams, control_command, make_params
 from ..fields.heuristics import goal_heuristic
 from ..robot.kinematics import forward_kinematics
@@ -88,9 +90,9 @@ class Controller:
         self.goal_rot = goal_rot
         self._np_dtype = np.dtype(model.dtype)
         self._checked_cloud: PointCloud | None = None
-        # the checked cloud as component rows and the rest (world.cloud.as_rows): the force
-        # loop reads each component contiguously, and the call passes two arrays fewer
-        self._clean_cloud: tuple[jax.Array, PointCloud] | None = None
+        # the checked cloud as the command's arguments (_packed): component rows, which the
+        # force loop reads contiguously, ids and mask in one array; a template's blocks; layout
+        self._clean_cloud: tuple[jax.Array, PointCloud | None, tuple] | None = None
         self._checked_index: CloudIndex | None = None
         if not (np.isfinite(skin) and skin >= 0):
             raise ValueError(f"skin = {skin} must be a length >= 0 [m]")
@@ -109,23 +111,28 @@ class Controller:
         model, dtype = self.model, self.model.dtype
         goal_pos, goal_rot = jnp.asarray(self.goal_pos, dtype), jnp.asarray(self.goal_rot, dtype)
 
-        def command(q, dq, cloud, index, fallback: bool):
+        n = model.num_joints
+
+        def command(joints, packed, rest: PointCloud | None, index, layout, fallback: bool):
             fb = jnp.asarray(1.0 if fallback else 0.0, dtype)
-            cloud = from_rows(*cloud)
+            cloud = _unpack(packed, rest, layout)
+            q, dq = joints[:n], joints[n:]
             cmd = control_command(params, model, q, dq, cloud, goal_pos, goal_rot, fb, index)
-            return cmd.dq
+            return cmd.dq + _poison(joints)
 
-        # the fallback switch is static: two compilations, and the unused forces folded away
-        self._fn = jax.jit(command, static_argnums=4)
+        # the layout and the fallback switch are static: the unused forces fold away
+        self._fn = jax.jit(command, static_argnums=(4, 5))
 
-        def skin_command(q, dq, packed: tuple[jax.Array, SkinList], fallback: bool):
+        def skin_command(joints, packed: tuple[jax.Array, SkinList], fallback: bool):
             fb = jnp.asarray(1.0 if fallback else 0.0, dtype)
             skin = _skin_from_rows(packed)
+            q, dq = joints[:n], joints[n:]
             cmd = control_command(
                 params, model, q, dq, skin.cloud, goal_pos, goal_rot, fb, kept=skin
             )
             far = moved(skin, jnp.concatenate([cmd.ee_pos[None], cmd.cp_pos]))
-            return jnp.concatenate([cmd.dq, far[None].astype(cmd.dq.dtype)])  # one transfer
+            # one transfer: the command and the flag
+            return jnp.concatenate([cmd.dq + _poison(joints), far[None].astype(cmd.dq.dtype)])
 
         k = model.num_cps + 1
         # the end effector's closest point enters the priority weight: its list keeps the
@@ -141,7 +148,7 @@ class Controller:
             skin = build_skin(index, x, self._reach, self.skin, slots, facing, nearest, field)
             return _skin_as_rows(skin)
 
-        self._skin_fn = jax.jit(skin_command, static_argnums=3)
+        self._skin_fn = jax.jit(skin_command, static_argnums=2)
         self._build = jax.jit(build, static_argnums=2)
         self._skin: tuple[jax.Array, SkinList] | None = None  # :func:`_skin_as_rows`
         self._skin_index: CloudIndex | None = None
@@ -153,9 +160,7 @@ class Controller:
     ) -> np.ndarray:
         """The command; with ``index`` (``build_index(cloud, spec)`` of this same cloud, built
         when the cloud changes) each control point sees only the points near it."""
-        n = self.model.num_joints
-        q = _vector(q, n, "joint positions q [rad]", self._np_dtype)
-        dq = _vector(dq, n, "joint velocities dq [rad/s]", self._np_dtype)
+        joints = self._joints(q, dq)
         if cloud is not self._checked_cloud:
             self._check_cloud(cloud)
             self._checked_index = None
@@ -163,13 +168,47 @@ class Controller:
             self._check_index(cloud, index)
         with_caller_core()  # XLA's worker on this thread's core (runtime.with_caller_core)
         if index is not None and self.skin > 0 and index.spec.radius >= self._reach + self.skin:
-            out = self._skin_command(q, dq, index, bool(fallback))
+            out = self._skin_command(joints, index, bool(fallback))
         else:
-            # one transfer: the command (a second output, a flag, cost ~0.04 ms more per call)
-            out = np.asarray(self._fn(q, dq, self._clean_cloud, index, bool(fallback)), np.float64)
-        if not np.isfinite(out).all():  # unreachable for finite inputs; never pass NaN on
-            raise FloatingPointError(f"non-finite command for q={q.tolist()}, dq={dq.tolist()}")
+            out = np.asarray(self._fn(*self._call_args(joints, index, fallback)), np.float64)
+        # a NaN/inf in q or dq poisons the command (_poison): finiteness is checked once, here
+        if not math.isfinite(out @ out):
+            self._raise_for_joints(q, dq)
+            raise FloatingPointError(
+                f"non-finite command for q={np.asarray(q).tolist()}, dq={np.asarray(dq).tolist()}"
+            )
         return out
+
+    def _call_args(self, joints, index: CloudIndex | None = None, fallback: bool = False):
+        """The arguments of the jitted command for the checked cloud (its bare call: ``_fn``)."""
+        assert self._clean_cloud is not None, "no cloud checked yet"
+        packed, rest, layout = self._clean_cloud
+        return joints, packed, rest, index, layout, bool(fallback)
+
+    def _joints(self, q, dq) -> np.ndarray:
+        """q and dq as one float vector (one transfer), their shapes checked; their finiteness
+        is checked through the command (:func:`_poison`)."""
+        n = self.model.num_joints
+        if (
+            type(q) is np.ndarray
+            and type(dq) is np.ndarray
+            and q.shape == (n,)
+            and dq.shape == (n,)
+            and q.dtype.kind in "fiu"
+            and dq.dtype.kind in "fiu"
+        ):  # the common case, without a conversion of each
+            joints = np.empty(2 * n, self._np_dtype)
+            joints[:n], joints[n:] = q, dq
+            return joints
+        q = _vector(q, n, Q_WHAT, self._np_dtype, finite=False)
+        dq = _vector(dq, n, DQ_WHAT, self._np_dtype, finite=False)
+        return np.concatenate([q, dq])
+
+    def _raise_for_joints(self, q, dq) -> None:
+        """The error naming q or dq where one holds NaN/inf (else nothing)."""
+        n = self.model.num_joints
+        _vector(q, n, Q_WHAT, self._np_dtype)
+        _vector(dq, n, DQ_WHAT, self._np_dtype)
 
     def _check_cloud(self, cloud: PointCloud) -> None:
         """Shapes, dtypes and finiteness of a new cloud (clouds are immutable: once per
@@ -207,7 +246,7 @@ class Controller:
                 clean = clean.replace(block=1, block_offset=None, block_origin=None)
         # held: no identity reuse
         slots = MIN_COMMAND_SLOTS if clean.block == 1 else 0
-        self._checked_cloud, self._clean_cloud = cloud, _rows_of(clean, slots)
+        self._checked_cloud, self._clean_cloud = cloud, _packed(clean, slots)
 
     def _check_index(self, cloud: PointCloud, index: CloudIndex | None) -> None:
         """That ``index`` (once per object) belongs to ``cloud`` and covers the range."""
@@ -228,15 +267,16 @@ class Controller:
                 )
         self._checked_index = index
 
-    def _skin_command(self, q, dq, index: CloudIndex, fallback: bool) -> np.ndarray:
+    def _skin_command(self, joints: np.ndarray, index: CloudIndex, fallback: bool) -> np.ndarray:
         """The command from the kept lists, rebuilt first for a new index and again (then the
         command recomputed) when a control point has left its list's skin."""
+        q = joints[: self.model.num_joints]
         if self._skin is None or index is not self._skin_index:
             self._rebuild(index, q)
-        out = np.asarray(self._skin_fn(q, dq, self._skin, fallback), np.float64)
+        out = np.asarray(self._skin_fn(joints, self._skin, fallback), np.float64)
         if out[-1] > self.skin:
             self._rebuild(index, q)
-            out = np.asarray(self._skin_fn(q, dq, self._skin, fallback), np.float64)
+            out = np.asarray(self._skin_fn(joints, self._skin, fallback), np.float64)
         return out[:-1]
 
     def _rebuild(self, index: CloudIndex, q: np.ndarray) -> None:
@@ -278,12 +318,43 @@ def _zero_masked(cloud: PointCloud) -> PointCloud:
     )
 
 
+def _packed(cloud: PointCloud, slots: int) -> tuple[jax.Array, PointCloud | None, tuple]:
+    """The cloud the command takes, as its arguments: padded to at least ``slots`` slots
+    (``MIN_COMMAND_SLOTS``), its component rows (``world.cloud.as_rows``), obstacle ids and
+    mask in one float array (11, n) (one argument: each one costs a call ~0.5 us, a pytree
+    ~1 us on 2 CPU cores); the rest (a posed template's blocks) and the static layout apart."""
+    packed, rest = _pack(cloud, slots)
+    if rest.block_offset is None and rest.block_origin is None:
+        rest = None
+    return packed, rest, (cloud.still, cloud.block)
+
+
 @functools.partial(jax.jit, static_argnums=1)
-def _rows_of(cloud: PointCloud, slots: int) -> tuple[jax.Array, PointCloud]:
-    """The cloud the command takes: padded to at least ``slots`` slots (``MIN_COMMAND_SLOTS``)
-    and split into component rows (``world.cloud.as_rows``); jitted, as a new cloud arrives with
-    every camera frame (padding eagerly took ~0.9 ms, this ~0.05 ms on 2 CPU cores)."""
-    return as_rows(padded(cloud, slots) if cloud.capacity < slots else cloud)
+def _pack(cloud: PointCloud, slots: int) -> tuple[jax.Array, PointCloud]:
+    """Jitted, as a new cloud arrives with every camera frame (padding eagerly took ~0.9 ms,
+    this ~0.05 ms on 2 CPU cores). Ids are exact as floats below 2^24."""
+    rows, rest = as_rows(padded(cloud, slots) if cloud.capacity < slots else cloud)
+    extra = jnp.stack([rest.obstacle_id.astype(rows.dtype), rest.valid.astype(rows.dtype)])
+    return jnp.concatenate([rows, extra]), rest.replace(obstacle_id=None, valid=None)
+
+
+def _unpack(packed: jax.Array, rest: PointCloud | None, layout: tuple) -> PointCloud:
+    """The cloud of :func:`_packed` again (in the jitted command)."""
+    ids, valid = packed[9].astype(jnp.int32), packed[10] > 0.5
+    if rest is None:
+        still, block = layout
+        rest = PointCloud(None, None, None, ids, valid, still=still, block=block)  # type: ignore[arg-type]
+    else:
+        rest = rest.replace(obstacle_id=ids, valid=valid)
+    return from_rows(packed[:9], rest)
+
+
+def _poison(joints: jax.Array) -> jax.Array:
+    """0, or NaN where any entry of ``joints`` is NaN/inf (elementwise: fused into the
+    command's last kernel), so that the command's one finiteness check on the host also covers
+    its inputs (an inf dq would otherwise be clipped to a finite command)."""
+    bad = jnp.where(jnp.isfinite(joints), 0.0, jnp.nan).astype(joints.dtype)
+    return total(bad[i] for i in range(joints.shape[0]))
 
 
 def _skin_as_rows(skin: SkinList) -> tuple[jax.Array, SkinList]:
@@ -312,15 +383,20 @@ def _raise_for(cloud: PointCloud, flags: np.ndarray) -> None:
     raise ValueError(f"cloud {name} contain NaN/inf at valid points {rows}")
 
 
-def _vector(value, n: int, what: str, dtype: np.dtype) -> np.ndarray:
-    """``value`` as a finite float vector of length n (one line naming it otherwise)."""
+Q_WHAT = "joint positions q [rad]"
+DQ_WHAT = "joint velocities dq [rad/s]"
+
+
+def _vector(value, n: int, what: str, dtype: np.dtype, finite: bool = True) -> np.ndarray:
+    """``value`` as a float vector of length n, finite unless ``finite`` is off (one line
+    naming it otherwise)."""
     try:
         arr = np.asarray(value, dtype=dtype)
     except (TypeError, ValueError):
         raise ValueError(f"{what}: expected {n} numbers, got {value!r}") from None
     if arr.shape != (n,):
         raise ValueError(f"{what}: expected shape ({n},), got {arr.shape}")
-    if not np.isfinite(arr).all():
+    if finite and not np.isfinite(arr).all():
         raise ValueError(f"{what} contains NaN/inf: {np.asarray(value).tolist()}")
     return arr
 
