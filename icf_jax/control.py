@@ -40,6 +40,7 @@ from jaxtyping import Array, Float, Int
 
 from ._pytree import PyTree, static
 from ._sums import gram, matvec, total, vecmat
+from ._vector_math import inverse_sqrt
 from .fields.circular import cp_forces, cp_forces_rigid, safe_norm
 from .fields.goal import k_vlc, priority_weight, rotational_vlc_force, vlc_force
 from .fields.potential import apf_force
@@ -237,7 +238,7 @@ def _pivots(
         for k in range(j):
             s = s - low[j][k] * low[j][k]
         s = jnp.maximum(s, floor)
-        r = jnp.where(s > 0, jax.lax.rsqrt(jnp.where(s > 0, s, 1.0)), 0.0)
+        r = jnp.where(s > 0, inverse_sqrt(jnp.where(s > 0, s, 1.0)), 0.0)
         pivots.append(s)
         inv.append(r)
         for i in range(j + 1, size):

@@ -41,6 +41,7 @@ from jaxtyping import Array, Float
 
 from .._pytree import PyTree
 from .._sums import sum_last, sums_last
+from .._vector_math import inverse_sqrt
 from ..world.cloud import PointCloud
 from . import pair_kernel
 
@@ -62,15 +63,20 @@ def _sqrt0(sq: Array) -> Array:
 
 
 def _inverse_norm(sq: Array) -> Array:
-    """1/|d| from sq = |d|^2, 0 where |d| <= EPS (a clamped rsqrt: finite gradients)."""
-    return jnp.where(sq > EPS * EPS, jax.lax.rsqrt(jnp.maximum(sq, EPS * EPS)), 0.0)
+    """1/|d| from sq = |d|^2, 0 where |d| <= EPS (of a clamped square: finite gradients)."""
+    return jnp.where(sq > EPS * EPS, inverse_sqrt(jnp.maximum(sq, EPS * EPS)), 0.0)
 
 
 def _clamped_inverse(sq: Array) -> Array:
-    """1/|d| from sq = |d|^2 clamped at EPS^2, without :func:`_inverse_norm`'s select: for the
-    GPU kernel's pairs, where a point at the control point (d = 0) fails the facing test
-    n . d < 0 anyway, so its weights are zero through the mask (two instructions fewer per
-    pair). The XLA loop keeps the select: without it XLA:CPU wrote |d|^2 out per pair and
+    """1/|d| from sq = |d|^2 clamped at EPS^2 (at most 1e9), without :func:`_inverse_norm`'s
+    select: for weights that the facing test n . d < 0 zeroes at d = 0 anyway."""
+    return inverse_sqrt(jnp.maximum(sq, EPS * EPS))
+
+
+def _kernel_inverse(sq: Array) -> Array:
+    """:func:`_clamped_inverse` through the hardware's ``rsqrt``, for the GPU kernel's pairs
+    (no platform switch inside a kernel): two instructions fewer per pair than with the
+    select. The XLA loop keeps the select: without it XLA:CPU wrote |d|^2 out per pair and
     step, (agents, control points, slots) floats, for the loop to read back."""
     return jax.lax.rsqrt(jnp.maximum(sq, EPS * EPS))
 
@@ -117,9 +123,9 @@ def _sub(a: Vec, b: Vec) -> Vec:
 
 
 def _unit(a: Vec) -> tuple[Vec, Array]:
-    """Unit vector and norm; (0, 0) at 0 (rsqrt of a clamped square: finite gradients)."""
+    """Unit vector and norm; (0, 0) at 0 (of a clamped square: finite gradients)."""
     sq = _dot(a, a)
-    inv = jax.lax.rsqrt(jnp.maximum(sq, EPS * EPS))
+    inv = inverse_sqrt(jnp.maximum(sq, EPS * EPS))
     inv = jnp.where(sq > EPS * EPS, inv, 0.0)
     return _scale(a, inv), sq * inv
 
@@ -127,6 +133,12 @@ def _unit(a: Vec) -> tuple[Vec, Array]:
 def _perp(v: Vec, u: Vec) -> Vec:
     """u x (v x u) = v |u|^2 - (v . u) u: v's part perpendicular to the unit u (0 if u = 0)."""
     return _sub(_scale(v, _dot(u, u)), _scale(u, _dot(v, u)))
+
+
+def _across(v: Vec, u: Vec) -> Vec:
+    """v - (v . u) u: :func:`_perp` for a unit u, where a zero u (v, not 0) meets a zero
+    weight; five operations fewer per pair."""
+    return _sub(v, _scale(u, _dot(v, u)))
 
 
 class CPForces(PyTree):
@@ -177,20 +189,26 @@ def cp_forces(
     p, n, v = _rows(cloud.points), _rows(cloud.normals), _rows(cloud.velocities)
     xs, xds = _rows(x, column=True), _rows(xd, column=True)
     d = _sub(p, xs)  # (k, n) components
-    d_hat, dist = _unit(d)
+    sq = _dot(d, d)
+    inv = _clamped_inverse(sq)  # 1/|d| up to 1e9: both the unit vector's and w_cf's
+    inv_d = jnp.where(sq > EPS * EPS, inv, 0.0)  # d_hat = d inv_d, folded into the weights
+    dist = sq * inv
     mask = cloud.valid & (_dot(n, d) < 0.0) & (dist <= d_range)
     rel = _sub(v, xds)  # dd = xd_o - xd
     dd_hat, speed = _unit(rel)
-    fade = jnp.minimum(1.0, speed / jnp.maximum(v_ref, EPS))
+    # products, not divisions, per pair: XLA kept each division in a kernel of its own, which
+    # wrote its (k, n) result out for the sums to read back (measured in docs/benchmarks.md)
+    fade = jnp.minimum(1.0, speed * (1.0 / jnp.maximum(v_ref, EPS)))
     cur = _current(n, field, current, goal_dir, _scale(rel, -1.0))
     amp = logistic(dist, alpha, beta)
     maskf = mask.astype(x.dtype)
-    w_cf = maskf * fade * k_cf / jnp.maximum(dist, MIN_DISTANCE)
+    w_cf = maskf * fade * k_cf * jnp.minimum(inv, 1.0 / MIN_DISTANCE)
     w_rep = maskf * fade * amp
     w_fb = maskf * amp
-    cf = _scale(_perp(cur, dd_hat), w_cf)
-    rep = _scale(_perp(_scale(d_hat, -1.0), dd_hat), w_rep)
-    fb = _scale(d_hat, -w_fb)
+    # the fade is 0 where dd_hat is: its perpendicular parts need no |dd_hat|^2 (_across)
+    cf = _scale(_across(cur, dd_hat), w_cf)
+    rep = _scale(_across(d, dd_hat), -w_rep * inv_d)
+    fb = _scale(d, -w_fb * inv_d)
     # One pass over the points for all nine components and the count (_sums.sums_last).
     return _mean_forces(cloud, x[0], (*cf, *rep, *fb, maskf))
 
@@ -346,7 +364,7 @@ def _rigid_sums_kernel(
     assert cloud.block_offset is not None and cloud.block_origin is not None
     y = x[:, None, :] - cloud.block_origin[None, :, :]  # control points from each block's origin
     sums, least, first = pair_kernel.block_sums(
-        partial(rigid_pair_weights, inverse=_clamped_inverse),
+        partial(rigid_pair_weights, inverse=_kernel_inverse),
         cloud.block_offset.reshape(nb, m, 3),
         cloud.normals.reshape(nb, m, 3),
         cloud.valid.reshape(nb, m),
