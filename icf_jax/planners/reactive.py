@@ -9,7 +9,6 @@
 from __future__ import annotations
 
 import functools
-import math
 
 import jax
 import jax.numpy as jnp
@@ -118,7 +117,7 @@ class Controller:
             cloud = _unpack(packed, rest, layout)
             q, dq = joints[:n], joints[n:]
             cmd = control_command(params, model, q, dq, cloud, goal_pos, goal_rot, fb, index)
-            return cmd.dq + _poison(joints)
+            return _poisoned(cmd.dq, joints)
 
         # the layout and the fallback switch are static: the unused forces fold away
         self._fn = jax.jit(command, static_argnums=(4, 5))
@@ -132,7 +131,7 @@ class Controller:
             )
             far = moved(skin, jnp.concatenate([cmd.ee_pos[None], cmd.cp_pos]))
             # one transfer: the command and the flag
-            return jnp.concatenate([cmd.dq + _poison(joints), far[None].astype(cmd.dq.dtype)])
+            return jnp.concatenate([_poisoned(cmd.dq, joints), far[None].astype(cmd.dq.dtype)])
 
         k = model.num_cps + 1
         # the end effector's closest point enters the priority weight: its list keeps the
@@ -170,14 +169,13 @@ class Controller:
         if index is not None and self.skin > 0 and index.spec.radius >= self._reach + self.skin:
             out = self._skin_command(joints, index, bool(fallback))
         else:
-            out = np.asarray(self._fn(*self._call_args(joints, index, fallback)), np.float64)
-        # a NaN/inf in q or dq poisons the command (_poison): finiteness is checked once, here
-        if not math.isfinite(out @ out):
+            out = np.asarray(self._fn(*self._call_args(joints, index, fallback)))
+        if out[0] != out[0]:  # a NaN/inf in q, dq or the command: all NaN (_poisoned)
             self._raise_for_joints(q, dq)
             raise FloatingPointError(
                 f"non-finite command for q={np.asarray(q).tolist()}, dq={np.asarray(dq).tolist()}"
             )
-        return out
+        return out.astype(np.float64)
 
     def _call_args(self, joints, index: CloudIndex | None = None, fallback: bool = False):
         """The arguments of the jitted command for the checked cloud (its bare call: ``_fn``)."""
@@ -187,7 +185,7 @@ class Controller:
 
     def _joints(self, q, dq) -> np.ndarray:
         """q and dq as one float vector (one transfer), their shapes checked; their finiteness
-        is checked through the command (:func:`_poison`)."""
+        is checked in the command (:func:`_poisoned`)."""
         n = self.model.num_joints
         if (
             type(q) is np.ndarray
@@ -273,10 +271,10 @@ class Controller:
         q = joints[: self.model.num_joints]
         if self._skin is None or index is not self._skin_index:
             self._rebuild(index, q)
-        out = np.asarray(self._skin_fn(joints, self._skin, fallback), np.float64)
+        out = np.asarray(self._skin_fn(joints, self._skin, fallback))
         if out[-1] > self.skin:
             self._rebuild(index, q)
-            out = np.asarray(self._skin_fn(joints, self._skin, fallback), np.float64)
+            out = np.asarray(self._skin_fn(joints, self._skin, fallback))
         return out[:-1]
 
     def _rebuild(self, index: CloudIndex, q: np.ndarray) -> None:
@@ -349,12 +347,15 @@ def _unpack(packed: jax.Array, rest: PointCloud | None, layout: tuple) -> PointC
     return from_rows(packed[:9], rest)
 
 
-def _poison(joints: jax.Array) -> jax.Array:
-    """0, or NaN where any entry of ``joints`` is NaN/inf (elementwise: fused into the
-    command's last kernel), so that the command's one finiteness check on the host also covers
-    its inputs (an inf dq would otherwise be clipped to a finite command)."""
+def _poisoned(command: jax.Array, joints: jax.Array) -> jax.Array:
+    """``command``, all NaN where it or ``joints`` hold a NaN/inf (elementwise: fused into
+    the command's last kernel), so that the host checks one entry instead of every entry of
+    the command and its inputs (an inf dq alone would be clipped to a finite command). The
+    command's sum cannot overflow: each entry is within its joint's velocity limit."""
     bad = jnp.where(jnp.isfinite(joints), 0.0, jnp.nan).astype(joints.dtype)
-    return total(bad[i] for i in range(joints.shape[0]))
+    check = total(command[i] for i in range(command.shape[0]))
+    check = check + total(bad[i] for i in range(joints.shape[0]))
+    return command + jnp.where(jnp.isfinite(check), 0.0, jnp.nan).astype(command.dtype)
 
 
 def _skin_as_rows(skin: SkinList) -> tuple[jax.Array, SkinList]:
