@@ -171,6 +171,10 @@ def ctrl():
     return c, cloud, np.asarray(sc.q_start)
 
 
+def _first_valid(cloud) -> int:
+    return int(np.flatnonzero(np.asarray(cloud.valid))[0])
+
+
 API_CASES = [
     ("q text", lambda c, cl, q: c.command("abc", np.zeros(7), cl),
      "joint positions q [rad]: expected 7 numbers, got 'abc'"),
@@ -199,6 +203,10 @@ API_CASES = [
     ("NaN at a valid point", lambda c, cl, q: c.command(
         q, np.zeros(7), cl.replace(normals=cl.normals.at[3].set(jnp.nan))),
      "cloud normals contain NaN/inf at valid points [3]"),
+    ("ids beyond the field vectors", lambda c, cl, q: c.command(
+        q, np.zeros(7), cl.replace(obstacle_id=cl.obstacle_id.at[_first_valid(cl)].set(5))),
+     "cloud obstacle_id: expected ids 0..0 (the parameters' field vectors) at valid points, "
+     "got [5]"),
     ("not a cloud", lambda c, cl, q: c.command(q, np.zeros(7), np.zeros((5, 3))),
      "cloud: expected a PointCloud, got ndarray"),
     ("goal NaN", lambda c, cl, q: Controller(c.model, c.params, [np.nan, 0, 0], c.goal_rot),

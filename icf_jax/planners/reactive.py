@@ -107,6 +107,8 @@ class Controller:
     def params(self, params: ControlParams) -> None:
         self._params = params
         self._reach = max(float(params.d_range), float(params.apf_rho_0))
+        self._num_obstacles = int(params.field.shape[1])
+        self._checked_cloud = None  # the ids' range changed: check the cloud again
         model, dtype = self.model, self.model.dtype
         goal_pos, goal_rot = jnp.asarray(self.goal_pos, dtype), jnp.asarray(self.goal_rot, dtype)
 
@@ -234,9 +236,11 @@ class Controller:
         if cap == 0:  # nothing sensed: masked-out points keep the shapes non-empty
             clean = empty_cloud(1, dtype=self.model.dtype).replace(still=cloud.still)
         else:
-            flags = np.asarray(_cloud_flags(cloud))
+            flags = np.asarray(_cloud_flags(cloud, self._num_obstacles))
             if flags[:3].any():
                 _raise_for(cloud, flags)
+            if flags[4]:
+                _raise_for_ids(cloud, self._num_obstacles)
             # NaN/inf at masked-out points are allowed (e.g. a depth image's holes): zeroed
             # once per cloud, so that no 0 x NaN reaches the forces
             clean = _zero_masked(cloud) if flags[3] else cloud
@@ -295,14 +299,17 @@ class Controller:
         self.rebuilds += 1
 
 
-@jax.jit
-def _cloud_flags(cloud: PointCloud) -> jax.Array:
+@functools.partial(jax.jit, static_argnums=1)
+def _cloud_flags(cloud: PointCloud, num_obstacles: int) -> jax.Array:
     """Per field of ``cloud``: whether a valid point has a NaN/inf component; then whether any
-    masked-out point has one."""
+    masked-out point has one; then whether a valid point's obstacle id is outside
+    0..num_obstacles-1 (the parameters' field vectors)."""
     valid = cloud.valid[:, None]
     bad = [~jnp.isfinite(getattr(cloud, f)) for f in COMPONENTS]
     masked = jnp.any(jnp.stack([jnp.any(b & ~valid) for b in bad]))
-    return jnp.stack([jnp.any(b & valid) for b in bad] + [masked])
+    ids = cloud.obstacle_id
+    stray = jnp.any(cloud.valid & ((ids < 0) | (ids >= num_obstacles)))
+    return jnp.stack([jnp.any(b & valid) for b in bad] + [masked, stray])
 
 
 @jax.jit
@@ -382,6 +389,16 @@ def _raise_for(cloud: PointCloud, flags: np.ndarray) -> None:
     bad = ~np.all(np.isfinite(arr), axis=1) & np.asarray(cloud.valid)
     rows = np.flatnonzero(bad)[:10].tolist()
     raise ValueError(f"cloud {name} contain NaN/inf at valid points {rows}")
+
+
+def _raise_for_ids(cloud: PointCloud, num_obstacles: int) -> None:
+    """The error for obstacle ids outside the parameters' field vectors (host-side search)."""
+    ids, valid = np.asarray(cloud.obstacle_id), np.asarray(cloud.valid)
+    rows = np.flatnonzero(valid & ((ids < 0) | (ids >= num_obstacles)))[:10]
+    raise ValueError(
+        f"cloud obstacle_id: expected ids 0..{num_obstacles - 1} (the parameters' field "
+        f"vectors) at valid points, got {ids[rows].tolist()} at points {rows.tolist()}"
+    )
 
 
 Q_WHAT = "joint positions q [rad]"
