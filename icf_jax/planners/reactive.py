@@ -25,11 +25,12 @@ from ..world.scene import World, scene_cloud
 from ..world.skin import SkinList, build_skin, moved
 
 # Clouds of fewer slots (without block structure) are padded to this many masked-out slots for
-# the command: one compiled program for every small cloud, and below ~200 points XLA's thunk
-# executor handed part of the command to its worker thread, which made it slower than at 256
-# points (measured on 2 CPU cores, the same commands: 16-192 points 105-122 us per public
-# command, padded to 256 ~87 us; docs/benchmarks.md).
-MIN_COMMAND_SLOTS = 256
+# the command: one compiled program for every small cloud. Not a multiple of 16: at 256-512
+# slots that are (the closest-point search then runs in chunks, _closest), XLA's thunk
+# executor handed part of the command to its worker thread, two context switches per command
+# (measured on 2 CPU cores, the public command: 240-512 points 56-90 us, 500 / 504 / 600
+# points 36-57 us without a switch; docs/benchmarks.md).
+MIN_COMMAND_SLOTS = 520
 # A posed template (block structure) of fewer slots than this is read by the command as a plain
 # cloud: for one command the rigid path's per-block work costs more than it saves there
 # (measured on 2 CPU cores, the same commands: 96 slots 118-123 -> 89-92 us per public command,
