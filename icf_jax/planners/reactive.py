@@ -25,11 +25,11 @@ from ..world.scene import World, scene_cloud
 from ..world.skin import SkinList, build_skin, moved
 
 # Clouds of fewer slots (without block structure) are padded to this many masked-out slots for
-# the command: one compiled program for every small cloud. Not a multiple of 16: at 256-512
-# slots that are (the closest-point search then runs in chunks, _closest), XLA's thunk
-# executor handed part of the command to its worker thread, two context switches per command
-# (measured on 2 CPU cores, the public command: 240-512 points 56-90 us, 500 / 504 / 600
-# points 36-57 us without a switch; docs/benchmarks.md).
+# the command: one compiled program for every small cloud, at a size where XLA runs it on the
+# calling thread alone: XLA's thunk executor handed part of the command to its worker thread,
+# 1-2 context switches per command, at 240, 256, 264, 320, 384, 496 and 512 slots (56-90 us
+# per public command), not at 500, 504, 520, 600, 768, 800 and 1,000-1,024 (36-57 us;
+# measured on 2 CPU cores, docs/benchmarks.md).
 MIN_COMMAND_SLOTS = 520
 # A posed template (block structure) of fewer slots than this is read by the command as a plain
 # cloud: for one command the rigid path's per-block work costs more than it saves there
