@@ -18,6 +18,7 @@ LAYERS = {
     "_pytree": 0,
     "_files": 0,
     "_sums": 0,
+    "_vector_math": 0,
     "runtime": 0,
     "robot": 1,
     "world": 2,
