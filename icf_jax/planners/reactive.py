@@ -285,6 +285,8 @@ class Controller:
     def _rebuild(self, index: CloudIndex, q: np.ndarray) -> None:
         """New lists at ``q``; more slots (a new compilation) when one would not fit, a fitted
         index when the grid's own budget overflowed — nothing is dropped."""
+        if not np.isfinite(q).all():  # the lists' grid cells need finite control points
+            _vector(q, self.model.num_joints, Q_WHAT, self._np_dtype)
         source = index
         while True:
             packed = self._build(index, q, self._slots)
