@@ -87,7 +87,8 @@ def test_the_worker_follows_the_commanding_thread():
         model = ij.panda()
         points = np.random.default_rng(0).normal(size=(300, 3)) * 0.1 + [0.5, 0.0, 0.5]
         cloud = ij.cloud_from_points(points, 512, cluster_radius=0.05)
-        params = make_params(model, 1, "cf-fixed")
+        # one field vector per cluster of the cloud (the controller refuses ids beyond them)
+        params = make_params(model, int(np.max(np.asarray(cloud.obstacle_id))) + 1, "cf-fixed")
         ctrl = Controller(model, params, np.array([0.5, 0.0, 0.3]), np.eye(3))
         all_cores = os.sched_getaffinity(0)
         for core in sorted(all_cores)[:2]:

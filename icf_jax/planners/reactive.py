@@ -66,7 +66,8 @@ class Controller:
 
     ``command(q, dq, cloud)`` returns the joint velocity command [rad/s] for joint positions
     ``q`` and velocities ``dq`` (num_joints,) and a :class:`PointCloud`; it raises ``ValueError``
-    naming the bad input (wrong shape, NaN/inf) instead of ever returning a non-finite command.
+    naming the bad input (wrong shape, NaN/inf, an obstacle id at a valid point outside the
+    parameters' field vectors) instead of ever returning a non-finite command.
 
     The model, the parameters and the goal are closed over by one jitted function per controller
     (setting ``params`` recompiles), so a call passes only q, dq, the cloud and the switch.
