@@ -482,3 +482,24 @@ def test_closest_point_search_is_the_first_nearest_valid_slot(n):
     assert_close(dist, brute.min(), 1e-12)
     empty = cloud.replace(valid=jnp.zeros(n, bool))
     assert np.isinf(float(_closest(empty, jnp.asarray(x0))[0]))
+
+
+def test_inverse_sqrt_is_the_correctly_rounded_value_and_no_cpu_rsqrt():
+    """``_vector_math.inverse_sqrt`` agrees with float64 1/sqrt within float32 rounding over
+    1e-18..1e8, and on CPU the general force path's program holds no ``rsqrt``, which XLA:CPU
+    emits as scalar code (docs/benchmarks.md, "One control command")."""
+    from icf_jax._vector_math import inverse_sqrt
+
+    values = np.geomspace(1e-18, 1e8, 2001).astype(np.float32)
+    got = np.asarray(jax.jit(inverse_sqrt)(jnp.asarray(values)), np.float64)
+    want = 1.0 / np.sqrt(values.astype(np.float64))
+    assert np.max(np.abs(got - want) / want) < 2.4e-7  # two correctly rounded operations
+    if jax.default_backend() != "cpu":
+        return
+    rng = np.random.default_rng(3)
+    cloud = random_cloud(rng)
+    x = jnp.asarray(rng.uniform(-0.1, 0.1, size=(4, 3)), jnp.float32)
+    field = jnp.asarray(rng.normal(size=(4, cloud.capacity, 3)), jnp.float32)
+    s = jnp.float32(1.0)
+    hlo = jax.jit(cp_forces).lower(cloud, x, x * 0.5, field, s, s, s, s, s).compile().as_text()
+    assert " rsqrt(" not in hlo and " sqrt(" in hlo
