@@ -514,25 +514,6 @@ class Command(PyTree):
     overflow: Int[Array, ""]
 
 
-SELECT_OBSTACLES = 24  # the most obstacles looked up by selects (:func:`_per_point`; measured)
-
-
-def _per_point(
-    table: Float[Array, "k num_obstacles 3"], obstacle_id: Int[Array, " n"]
-) -> Float[Array, "k n 3"]:
-    """``table[:, obstacle_id]`` (each point's field vector per control point; ids within
-    the table) as a chain of selects over up to :data:`SELECT_OBSTACLES` obstacles, fused into
-    the force loop, where XLA:CPU's gather read each entry apart: the command at 1,000 points
-    39.4 -> 32.7 us for 2 obstacles, 68.7 -> 57.6 us for 8 (one process, 2 CPU cores; the
-    same command)."""
-    if table.shape[1] > SELECT_OBSTACLES:
-        return table[:, obstacle_id]
-    out = jnp.broadcast_to(table[:, :1], (table.shape[0], obstacle_id.shape[0], 3))
-    for o in range(1, table.shape[1]):
-        out = jnp.where((obstacle_id == o)[None, :, None], table[:, o : o + 1], out)
-    return out
-
-
 @jax.jit
 def control_command(
     params: ControlParams,
@@ -600,7 +581,7 @@ def control_command(
             cloud, points, velocities, p.field, p.k_cf, p.d_range, p.alpha, p.beta, p.v_min
         )
     else:  # one field vector per point (cf: the velocity heuristic's)
-        field = None if p.method == "cf" else _per_point(p.field, cloud.obstacle_id)
+        field = None if p.method == "cf" else per_obstacle_rows(p.field, cloud.obstacle_id)
         forces = cp_forces(
             cloud, points, velocities, field, p.k_cf, p.d_range, p.alpha, p.beta, p.v_min,
             goal_dir,

@@ -313,12 +313,25 @@ def gather_cloud(index: CloudIndex, nb: Neighbours) -> PointCloud:
 
 
 def per_obstacle_rows(
-    table: Float[Array, "k j c"], obstacle_id: Int[Array, "k m"]
+    table: Float[Array, "k j c"], obstacle_id: Int[Array, "k m"] | Int[Array, " m"]
 ) -> Float[Array, "k m c"]:
     """``table[q, obstacle_id[q, s]]`` for every query q and slot s (e.g. each candidate's field
-    vector), as one gather of whole rows of the flattened table. ``take_along_axis`` builds a
-    (k, m, 3) index array per call instead (measured: the largest buffer of an agent step on a
-    10,000-point cloud)."""
+    vector; ``obstacle_id`` (m,): the same slots for every query), ids within the table. Up to
+    :data:`SELECT_OBSTACLES` obstacles as a chain of selects, which XLA fuses into the loop
+    that reads the rows: XLA:CPU's gather read every entry apart (the control command at 1,000
+    points 39.4 -> 32.7 us for 2 obstacles, 68.7 -> 57.6 us for 8; one process, 2 CPU cores,
+    the same command). Beyond, one gather of whole rows of the flattened table
+    (``take_along_axis`` built a (k, m, 3) index array per call instead: the largest buffer of
+    an agent step on a 10,000-point cloud)."""
     k, j = table.shape[0], table.shape[1]
-    rows = jnp.arange(k, dtype=obstacle_id.dtype)[:, None] * j + obstacle_id
-    return table.reshape(k * j, *table.shape[2:])[rows]
+    ids = obstacle_id if obstacle_id.ndim == 2 else obstacle_id[None]
+    if j <= SELECT_OBSTACLES:
+        rows = jnp.broadcast_to(table[:, None, 0], (k, ids.shape[1], *table.shape[2:]))
+        for o in range(1, j):
+            rows = jnp.where((ids == o)[..., None], table[:, None, o], rows)
+        return rows
+    flat = jnp.arange(k, dtype=ids.dtype)[:, None] * j + ids
+    return table.reshape(k * j, *table.shape[2:])[flat]
+
+
+SELECT_OBSTACLES = 24  # the most obstacles :func:`per_obstacle_rows` looks up by selects
